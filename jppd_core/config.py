@@ -1,0 +1,285 @@
+"""Scenario schema: YAML -> validated, frozen config.
+
+Every model forbids unknown keys and is frozen. Loading (safe YAML, duplicate keys, error
+messages that name file, key path, found and expected) lives in ``jppd_core.scenario_loading``.
+Units: metres, seconds, radians unless a key says ``_deg``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[float, Field(allow_inf_nan=False)]
+Share = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+Point = tuple[Finite, Finite]
+
+
+class Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=False)
+
+
+def _check_band(v: tuple[float, float]) -> tuple[float, float]:
+    if v[0] > v[1]:
+        raise ValueError(f"a [low, high] band with low <= high, got [{v[0]}, {v[1]}]")
+    return v
+
+
+Band = Annotated[tuple[NonNegFloat, NonNegFloat], Field()]
+
+
+# --------------------------------------------------------------------------------------- world
+class Rect(Strict):
+    """Axis-aligned rectangle [m]."""
+
+    min: Point
+    max: Point
+
+    @model_validator(mode="after")
+    def _ordered(self) -> "Rect":
+        if self.min[0] >= self.max[0] or self.min[1] >= self.max[1]:
+            raise ValueError(f"min < max on both axes, got min {list(self.min)} max {list(self.max)}")
+        return self
+
+
+class DiscProp(Strict):
+    shape: Literal["disc"]
+    center: Point
+    radius: PositiveFloat
+
+
+class PolygonProp(Strict):
+    shape: Literal["polygon"]
+    vertices: list[Point] = Field(min_length=3, max_length=64)
+
+
+class BoxProp(Strict):
+    """Convenience for a rectangular prop (a polygon with 4 vertices)."""
+
+    shape: Literal["box"]
+    min: Point
+    max: Point
+
+
+Prop = Annotated[DiscProp | PolygonProp | BoxProp, Field(discriminator="shape")]
+
+
+class World(Strict):
+    """The arena: ``size`` [m] from the origin, optional boundary walls, inner walls and props."""
+
+    size: tuple[PositiveFloat, PositiveFloat]
+    boundary_walls: bool = True
+    walls: list[tuple[Point, Point]] = Field(default_factory=list, max_length=512)
+    props: list[Prop] = Field(default_factory=list, max_length=512)
+
+
+# --------------------------------------------------------------------------------------- robot
+class Region(Strict):
+    """A fixed point or a rectangle to sample from."""
+
+    fixed: Point | None = None
+    rect: Rect | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> "Region":
+        if (self.fixed is None) == (self.rect is None):
+            raise ValueError("exactly one of 'fixed' or 'rect'")
+        return self
+
+
+class Robot(Strict):
+    kinematics: Literal["holonomic", "unicycle"] = "holonomic"
+    radius: PositiveFloat = 0.2
+    max_speed: PositiveFloat = 1.0
+    max_accel: PositiveFloat = 1.5
+    max_yaw_rate: PositiveFloat = 1.5
+    start: Region
+    goal: Region
+    min_start_goal_distance: NonNegFloat = 4.0
+    # Participants never spawn within this distance of the robot's start or goal [m].
+    keep_clear_radius: NonNegFloat = 1.0
+
+
+# -------------------------------------------------------------------------------- participants
+ParticipantClass = Literal["pedestrian", "cart", "wheelchair"]
+Behaviour = Literal["crossing", "group", "stop_go", "corridor_following", "yielding"]
+
+CLASS_DEFAULTS: dict[str, dict[str, tuple[float, float]]] = {
+    "pedestrian": {"speed": (0.3, 1.5), "radius": (0.2, 0.3)},
+    "cart": {"speed": (0.2, 1.2), "radius": (0.3, 0.5)},
+    "wheelchair": {"speed": (0.4, 1.8), "radius": (0.35, 0.45)},
+}
+
+
+class Population(Strict):
+    """A group of participants of one class drawn from the same distributions.
+
+    ``speed`` and ``radius`` bands default to the class's (EVALUATION.md). Starts and goals are
+    sampled uniformly in the rectangles; ``waypoints`` (corridor following) are visited in order
+    before the goal. ``spawn_time`` staggers appearances [s] (drawn at reset).
+    """
+
+    name: str = Field(default="", max_length=64)
+    participant_class: ParticipantClass = Field(alias="class")
+    count: Annotated[int, Field(ge=0, le=64)]
+    speed: tuple[NonNegFloat, NonNegFloat] | None = None
+    radius: tuple[PositiveFloat, PositiveFloat] | None = None
+    behaviour: Behaviour = "crossing"
+    motion_model: Literal["orca", "social_force", "mixed"] = "mixed"
+    social_force_share: Share = 0.5  # used by motion_model: mixed
+    start: Rect
+    goal: Rect
+    waypoints: list[Point] = Field(default_factory=list, max_length=32)
+    at_goal: Literal["leave", "new_goal", "stop"] = "new_goal"
+    inattentive_share: Share = 0.0
+    fov_deg: Annotated[float, Field(gt=0, le=360, allow_inf_nan=False)] = 200.0
+    sensing_range: PositiveFloat = 8.0
+    spawn_time: tuple[NonNegFloat, NonNegFloat] = (0.0, 0.0)
+    group_size: tuple[Annotated[int, Field(ge=1, le=8)], Annotated[int, Field(ge=1, le=8)]] = (2, 4)
+    # stop_go: pauses of `pause_s` drawn every `stop_interval_s` on average
+    stop_interval_s: tuple[PositiveFloat, PositiveFloat] = (3.0, 8.0)
+    pause_s: tuple[NonNegFloat, NonNegFloat] = (1.0, 3.0)
+    # yielding: extra personal space kept to the robot [m]
+    yield_distance: NonNegFloat = 1.0
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    @field_validator("speed", "radius", "spawn_time", "stop_interval_s", "pause_s", "group_size")
+    @classmethod
+    def _band(cls, v: Any) -> Any:
+        return None if v is None else _check_band(v)
+
+    def speed_band(self) -> tuple[float, float]:
+        return self.speed or CLASS_DEFAULTS[self.participant_class]["speed"]
+
+    def radius_band(self) -> tuple[float, float]:
+        return self.radius or CLASS_DEFAULTS[self.participant_class]["radius"]
+
+
+ScriptedPattern = Literal[
+    "linear", "curved", "circular", "acceleration", "deceleration", "zigzag", "sinusoidal",
+    "spiral", "random_walk", "stop_and_go", "group_motion",
+]
+ALL_PATTERNS: tuple[str, ...] = ScriptedPattern.__args__  # type: ignore[attr-defined]
+
+
+class Scripted(Strict):
+    """Non-reactive obstacles with parametric motion (the ``random_dynamic`` family)."""
+
+    count: Annotated[int, Field(ge=0, le=64)] = 0
+    patterns: list[ScriptedPattern] = Field(default_factory=lambda: list(ALL_PATTERNS), min_length=1)
+    speed: tuple[NonNegFloat, NonNegFloat] = (0.1, 0.6)
+    radius: tuple[PositiveFloat, PositiveFloat] = (0.15, 0.45)
+    region: Rect | None = None  # where they start; the world minus a margin when omitted
+
+    @field_validator("speed", "radius")
+    @classmethod
+    def _band(cls, v: Any) -> Any:
+        return _check_band(v)
+
+
+class Participants(Strict):
+    populations: list[Population] = Field(default_factory=list, max_length=32)
+    scripted: Scripted = Field(default_factory=Scripted)
+    # ORCA and social-force parameters shared by all reactive participants
+    time_horizon_s: PositiveFloat = 2.0
+    max_neighbours: Annotated[int, Field(ge=1, le=64)] = 10
+
+
+# ------------------------------------------------------------------------------------- sensors
+class Lidar(Strict):
+    beams: Annotated[int, Field(ge=8, le=4096)] = 450
+    range_min: NonNegFloat = 0.03
+    range_max: PositiveFloat = 12.0
+    fov_deg: Annotated[float, Field(gt=0, le=360, allow_inf_nan=False)] = 360.0
+    noise_std: NonNegFloat = 0.01  # [m] range noise
+    dropout: Share = 0.0  # share of beams returning nothing
+
+
+class Odometry(Strict):
+    velocity_noise_std: NonNegFloat = 0.01  # [m/s]
+    yaw_rate_noise_std: NonNegFloat = 0.005  # [rad/s]
+
+
+class Sensors(Strict):
+    lidar: Lidar = Field(default_factory=Lidar)
+    odometry: Odometry = Field(default_factory=Odometry)
+    # Participants farther than this are not reported to the tracker even when visible [m].
+    detection_range: PositiveFloat = 12.0
+
+
+# --------------------------------------------------------------------------------------- stack
+class ComponentSpec(Strict):
+    type: str = Field(min_length=1, max_length=64, pattern=r"^[a-z][a-z0-9_]*$")
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class Stack(Strict):
+    tracker: ComponentSpec = ComponentSpec(type="ground_truth")
+    predictor: ComponentSpec = ComponentSpec(type="constant_velocity")
+    planner: ComponentSpec = ComponentSpec(type="orca")
+    guidance: ComponentSpec = ComponentSpec(type="none")
+    safety_filter: ComponentSpec = ComponentSpec(type="passthrough")
+
+
+# ------------------------------------------------------------------------------------- episode
+class Episode(Strict):
+    control_period: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.1
+    substeps: Annotated[int, Field(ge=1, le=100)] = 10
+    time_limit: PositiveFloat | None = None  # None: 2.5 x shortest path / speed limit + 10 s
+    goal_tolerance: PositiveFloat = 0.3
+    history_steps: Annotated[int, Field(ge=1, le=64)] = 8
+    horizon_steps: Annotated[int, Field(ge=1, le=128)] = 16
+    # Watchdog: stale tracks or sensor blackout longer than this brakes (SAFETY.md rule 5) [s]
+    stale_timeout: PositiveFloat = 0.15
+
+
+class Metrics(Strict):
+    near_miss_m: PositiveFloat = 0.2
+    near_miss_rearm_m: NonNegFloat = 0.1
+    hard_brake_mps2: PositiveFloat | None = None  # None: 0.7 x robot.max_accel
+    stall_speed: NonNegFloat = 0.05
+    blockage_radius_m: PositiveFloat = 1.5
+    blockage_speed_share: Share = 0.3
+    deviation_radius_m: PositiveFloat = 3.0
+    intervention_threshold: NonNegFloat = 1e-3
+    at_fault_speed: NonNegFloat = 0.1
+
+
+class Seeds(Strict):
+    """Episode seed = ``episode_stride * seed + episode`` (EVALUATION.md); eval seeds are 0-999."""
+
+    episode_stride: Annotated[int, Field(ge=1)] = 200
+
+
+class Scenario(Strict):
+    name: str = Field(min_length=1, max_length=64)
+    family: str = Field(min_length=1, max_length=64)
+    description: str = Field(default="", max_length=2000)
+    world: World
+    robot: Robot
+    participants: Participants = Field(default_factory=Participants)
+    sensors: Sensors = Field(default_factory=Sensors)
+    stack: Stack = Field(default_factory=Stack)
+    episode: Episode = Field(default_factory=Episode)
+    metrics: Metrics = Field(default_factory=Metrics)
+    seeds: Seeds = Field(default_factory=Seeds)
+    # Reserved for the safety issue's fault injection: a list of fault specs, validated there.
+    faults: list[dict[str, Any]] = Field(default_factory=list, max_length=64)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Scenario":
+        lidar = self.sensors.lidar
+        if lidar.range_min >= lidar.range_max:
+            raise ValueError("sensors.lidar: range_min < range_max")
+        if self.metrics.hard_brake_mps2 is not None and not math.isfinite(self.metrics.hard_brake_mps2):
+            raise ValueError("metrics.hard_brake_mps2: a finite number")
+        return self
+
+    @property
+    def hard_brake_threshold(self) -> float:
+        return self.metrics.hard_brake_mps2 or 0.7 * self.robot.max_accel

@@ -1,0 +1,91 @@
+"""The recorded history of one episode: what metrics, figures and recordings read.
+
+Everything is in the world frame. Index ``t`` runs over control cycles: state arrays have T + 1
+rows (the state at the start of each cycle and the final state), per-cycle arrays have T rows.
+The counterfactual twin (the same episode without the robot) is stored beside the robot run; it
+runs to the time limit, so its arrays may be longer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class ParticipantTrace:
+    """Participant states over one run. ``active`` is False before spawn and after leaving."""
+
+    positions: np.ndarray  # (T + 1, N, 2) [m]
+    velocities: np.ndarray  # (T + 1, N, 2) [m/s]
+    active: np.ndarray  # (T + 1, N) bool
+
+
+@dataclass
+class PredictionRecord:
+    """One cycle's participant forecast, in the world frame, for closed-loop ADE/FDE."""
+
+    step: int  # control cycle index at which it was made
+    ids: np.ndarray  # (N,) participant ids (index into the participant arrays)
+    trajectories: np.ndarray  # (M, N, K, 2) [m]
+    weights: np.ndarray  # (M,)
+
+
+@dataclass
+class EpisodeHistory:
+    """One episode, as recorded by the closed loop."""
+
+    scenario: str
+    family: str
+    episode_seed: int
+    planner: str
+    control_period: float  # [s]
+    substeps: int
+    time_limit: float  # [s]
+    # --- robot
+    robot_radius: float  # [m]
+    max_speed: float  # [m/s]
+    max_accel: float  # [m/s^2]
+    start: np.ndarray  # (2,) [m]
+    goal: np.ndarray  # (2,) [m]
+    goal_tolerance: float  # [m]
+    shortest_path_m: float  # shortest collision-free path on the static map [m]
+    times: np.ndarray  # (T + 1,) [s]
+    robot_positions: np.ndarray  # (T + 1, 2) [m]
+    robot_velocities: np.ndarray  # (T + 1, 2) [m/s]
+    robot_headings: np.ndarray  # (T + 1,) [rad]
+    # --- participants (index i is the participant id)
+    participant_radii: np.ndarray  # (N,) [m]
+    participant_pref_speeds: np.ndarray  # (N,) [m/s]
+    participant_classes: tuple[str, ...]
+    participant_reactive: np.ndarray  # (N,) bool (False for scripted obstacles)
+    participants: ParticipantTrace
+    twin: ParticipantTrace | None  # counterfactual twin, None if not computed
+    # --- clearances at physics resolution (closest approach within every substep of the cycle)
+    min_clearance_per_cycle: np.ndarray  # (T, N) [m], +inf where inactive
+    min_static_clearance_per_cycle: np.ndarray  # (T,) [m]
+    # --- commands and safety filter (world frame velocities)
+    nominal_commands: np.ndarray  # (T, 3) [m/s, m/s, rad/s]
+    executed_commands: np.ndarray  # (T, 3) after the filter and actuator limits
+    filter_status: list[str]  # (T,) FilterResult.status per cycle
+    filter_slack: np.ndarray  # (T,)
+    # --- outcome
+    outcome: str  # "success" | "collision" | "timeout"
+    collision_time: float | None = None  # [s]
+    collision_with: str | None = None  # "participant:<id>" or "static"
+    robot_at_fault: bool | None = None
+    fallbacks: dict[str, int] = field(default_factory=dict)  # kind -> count
+    events: list[dict[str, Any]] = field(default_factory=list)  # {t, kind, detail}
+    predictions: list[PredictionRecord] = field(default_factory=list)
+    # wall-clock seconds per stage per cycle; timings are kept apart from deterministic results
+    latencies: dict[str, np.ndarray] = field(default_factory=dict)  # stage -> (T,) [s]
+
+    @property
+    def steps(self) -> int:
+        return int(self.nominal_commands.shape[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0])
