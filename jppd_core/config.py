@@ -10,13 +10,51 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
+from pydantic_core import PydanticCustomError, PydanticKnownError
 
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-Finite = Annotated[float, Field(allow_inf_nan=False)]
-Share = Annotated[float, Field(ge=0, le=1, allow_inf_nan=False)]
+
+def _number(v: Any) -> Any:
+    # YAML 1.1 reads `yes`/`on` as true; lax pydantic would then take it (or a quoted "1.5") as a number.
+    if isinstance(v, (bool, str, bytes)):
+        raise PydanticKnownError("float_type")
+    return v
+
+
+def _whole_number(v: Any) -> Any:
+    if isinstance(v, (bool, str, bytes)):
+        raise PydanticKnownError("int_type")
+    return v
+
+
+Number = Annotated[float, BeforeValidator(_number)]  # int or float in the file, never bool or text
+Int = Annotated[int, BeforeValidator(_whole_number)]  # an integral number, never bool or text
+Bool = Annotated[bool, Field(strict=True)]  # true / false only, never 0 / 1 / "yes"
+
+PositiveFloat = Annotated[Number, Field(gt=0, allow_inf_nan=False)]
+NonNegFloat = Annotated[Number, Field(ge=0, allow_inf_nan=False)]
+Finite = Annotated[Number, Field(allow_inf_nan=False)]
+Share = Annotated[Number, Field(ge=0, le=1, allow_inf_nan=False)]
 Point = tuple[Finite, Finite]
+
+
+def problem(expected: str, *, key: str | None = None, found: Any = None) -> PydanticCustomError:
+    """A validation error whose message is the plain-words expectation.
+
+    Args:
+        expected: what a valid value looks like, e.g. ``"a [low, high] band with low <= high"``.
+        key: a field below the failing model's location the problem belongs to (cross-field checks).
+        found: the offending value, shown instead of the whole input of the failing model.
+    Returns:
+        The error to raise from a validator; ``scenario_loading`` reads ``expected``, ``key`` and
+        ``found`` from its context to write one ``FILE: key.path: found X; expected Y`` line.
+    """
+    ctx: dict[str, Any] = {"expected": expected}
+    if key is not None:
+        ctx["key"] = key
+    if found is not None:
+        ctx["found"] = found
+    return PydanticCustomError("jppd_problem", "{expected}", ctx)
 
 
 class Strict(BaseModel):
@@ -25,8 +63,13 @@ class Strict(BaseModel):
 
 def _check_band(v: tuple[float, float]) -> tuple[float, float]:
     if v[0] > v[1]:
-        raise ValueError(f"a [low, high] band with low <= high, got [{v[0]}, {v[1]}]")
+        raise problem("a [low, high] band with low <= high", found=list(v))
     return v
+
+
+def _check_ordered(lo: tuple[float, float], hi: tuple[float, float]) -> None:
+    if lo[0] >= hi[0] or lo[1] >= hi[1]:
+        raise problem("min < max on both axes", found={"min": list(lo), "max": list(hi)})
 
 
 Band = Annotated[tuple[NonNegFloat, NonNegFloat], Field()]
@@ -41,8 +84,7 @@ class Rect(Strict):
 
     @model_validator(mode="after")
     def _ordered(self) -> "Rect":
-        if self.min[0] >= self.max[0] or self.min[1] >= self.max[1]:
-            raise ValueError(f"min < max on both axes, got min {list(self.min)} max {list(self.max)}")
+        _check_ordered(self.min, self.max)
         return self
 
 
@@ -64,6 +106,11 @@ class BoxProp(Strict):
     min: Point
     max: Point
 
+    @model_validator(mode="after")
+    def _ordered(self) -> "BoxProp":
+        _check_ordered(self.min, self.max)
+        return self
+
 
 Prop = Annotated[DiscProp | PolygonProp | BoxProp, Field(discriminator="shape")]
 
@@ -72,7 +119,7 @@ class World(Strict):
     """The arena: ``size`` [m] from the origin, optional boundary walls, inner walls and props."""
 
     size: tuple[PositiveFloat, PositiveFloat]
-    boundary_walls: bool = True
+    boundary_walls: Bool = True
     walls: list[tuple[Point, Point]] = Field(default_factory=list, max_length=512)
     props: list[Prop] = Field(default_factory=list, max_length=512)
 
@@ -87,7 +134,7 @@ class Region(Strict):
     @model_validator(mode="after")
     def _one(self) -> "Region":
         if (self.fixed is None) == (self.rect is None):
-            raise ValueError("exactly one of 'fixed' or 'rect'")
+            raise problem("exactly one of 'fixed' or 'rect'")
         return self
 
 
@@ -125,7 +172,7 @@ class Population(Strict):
 
     name: str = Field(default="", max_length=64)
     participant_class: ParticipantClass = Field(alias="class")
-    count: Annotated[int, Field(ge=0, le=64)]
+    count: Annotated[Int, Field(ge=0, le=64)]
     speed: tuple[NonNegFloat, NonNegFloat] | None = None
     radius: tuple[PositiveFloat, PositiveFloat] | None = None
     behaviour: Behaviour = "crossing"
@@ -136,10 +183,10 @@ class Population(Strict):
     waypoints: list[Point] = Field(default_factory=list, max_length=32)
     at_goal: Literal["leave", "new_goal", "stop"] = "new_goal"
     inattentive_share: Share = 0.0
-    fov_deg: Annotated[float, Field(gt=0, le=360, allow_inf_nan=False)] = 200.0
+    fov_deg: Annotated[Number, Field(gt=0, le=360, allow_inf_nan=False)] = 200.0
     sensing_range: PositiveFloat = 8.0
     spawn_time: tuple[NonNegFloat, NonNegFloat] = (0.0, 0.0)
-    group_size: tuple[Annotated[int, Field(ge=1, le=8)], Annotated[int, Field(ge=1, le=8)]] = (2, 4)
+    group_size: tuple[Annotated[Int, Field(ge=1, le=8)], Annotated[Int, Field(ge=1, le=8)]] = (2, 4)
     # stop_go: pauses of `pause_s` drawn every `stop_interval_s` on average
     stop_interval_s: tuple[PositiveFloat, PositiveFloat] = (3.0, 8.0)
     pause_s: tuple[NonNegFloat, NonNegFloat] = (1.0, 3.0)
@@ -170,7 +217,7 @@ ALL_PATTERNS: tuple[str, ...] = ScriptedPattern.__args__  # type: ignore[attr-de
 class Scripted(Strict):
     """Non-reactive obstacles with parametric motion (the ``random_dynamic`` family)."""
 
-    count: Annotated[int, Field(ge=0, le=64)] = 0
+    count: Annotated[Int, Field(ge=0, le=64)] = 0
     patterns: list[ScriptedPattern] = Field(default_factory=lambda: list(ALL_PATTERNS), min_length=1)
     speed: tuple[NonNegFloat, NonNegFloat] = (0.1, 0.6)
     radius: tuple[PositiveFloat, PositiveFloat] = (0.15, 0.45)
@@ -187,17 +234,23 @@ class Participants(Strict):
     scripted: Scripted = Field(default_factory=Scripted)
     # ORCA and social-force parameters shared by all reactive participants
     time_horizon_s: PositiveFloat = 2.0
-    max_neighbours: Annotated[int, Field(ge=1, le=64)] = 10
+    max_neighbours: Annotated[Int, Field(ge=1, le=64)] = 10
 
 
 # ------------------------------------------------------------------------------------- sensors
 class Lidar(Strict):
-    beams: Annotated[int, Field(ge=8, le=4096)] = 450
+    beams: Annotated[Int, Field(ge=8, le=4096)] = 450
     range_min: NonNegFloat = 0.03
     range_max: PositiveFloat = 12.0
-    fov_deg: Annotated[float, Field(gt=0, le=360, allow_inf_nan=False)] = 360.0
+    fov_deg: Annotated[Number, Field(gt=0, le=360, allow_inf_nan=False)] = 360.0
     noise_std: NonNegFloat = 0.01  # [m] range noise
     dropout: Share = 0.0  # share of beams returning nothing
+
+    @model_validator(mode="after")
+    def _ranges(self) -> "Lidar":
+        if self.range_min >= self.range_max:
+            raise problem(f"a number below range_max ({self.range_max:g})", key="range_min", found=self.range_min)
+        return self
 
 
 class Odometry(Strict):
@@ -228,12 +281,12 @@ class Stack(Strict):
 
 # ------------------------------------------------------------------------------------- episode
 class Episode(Strict):
-    control_period: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.1
-    substeps: Annotated[int, Field(ge=1, le=100)] = 10
+    control_period: Annotated[Number, Field(gt=0, le=1.0, allow_inf_nan=False)] = 0.1
+    substeps: Annotated[Int, Field(ge=1, le=100)] = 10
     time_limit: PositiveFloat | None = None  # None: 2.5 x shortest path / speed limit + 10 s
     goal_tolerance: PositiveFloat = 0.3
-    history_steps: Annotated[int, Field(ge=1, le=64)] = 8
-    horizon_steps: Annotated[int, Field(ge=1, le=128)] = 16
+    history_steps: Annotated[Int, Field(ge=1, le=64)] = 8
+    horizon_steps: Annotated[Int, Field(ge=1, le=128)] = 16
     # Watchdog: stale tracks or sensor blackout longer than this brakes (SAFETY.md rule 5) [s]
     stale_timeout: PositiveFloat = 0.15
 
@@ -253,7 +306,7 @@ class Metrics(Strict):
 class Seeds(Strict):
     """Episode seed = ``episode_stride * seed + episode`` (EVALUATION.md); eval seeds are 0-999."""
 
-    episode_stride: Annotated[int, Field(ge=1)] = 200
+    episode_stride: Annotated[Int, Field(ge=1)] = 200
 
 
 class Scenario(Strict):
@@ -273,9 +326,7 @@ class Scenario(Strict):
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":
-        lidar = self.sensors.lidar
-        if lidar.range_min >= lidar.range_max:
-            raise ValueError("sensors.lidar: range_min < range_max")
+        # sensors.lidar range_min < range_max is checked in Lidar, where the error can name the key.
         if self.metrics.hard_brake_mps2 is not None and not math.isfinite(self.metrics.hard_brake_mps2):
             raise ValueError("metrics.hard_brake_mps2: a finite number")
         return self

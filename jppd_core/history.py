@@ -81,6 +81,10 @@ class EpisodeHistory:
     predictions: list[PredictionRecord] = field(default_factory=list)
     # wall-clock seconds per stage per cycle; timings are kept apart from deterministic results
     latencies: dict[str, np.ndarray] = field(default_factory=dict)  # stage -> (T,) [s]
+    # the safety filter's output (FilterResult.command, world frame) before actuator limits, so
+    # ``filter_interventions`` counts what the filter changed and not what the actuator clipped;
+    # None when not recorded (metrics then fall back to executed_commands on non-"pass" cycles)
+    filtered_commands: np.ndarray | None = None  # (T, 3) [m/s, m/s, rad/s]
 
     @property
     def steps(self) -> int:

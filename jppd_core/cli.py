@@ -1,0 +1,111 @@
+"""The ``jppd`` command line: run | validate | plugins.
+
+User errors (bad scenario, unknown component) print one line per problem and exit with code 2,
+without a traceback (``--traceback`` shows it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from jppd_core import errors
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from jppd_core.registry import Registry
+    from jppd_core.runner import run_scenario
+    from jppd_core.scenario_loading import load_scenario
+    from jppd_core.summary import format_summary_table
+
+    scenario = load_scenario(args.scenario, args.set or ())
+    registry = Registry.load()
+    if args.planner:
+        registry.info("planner", args.planner)  # unknown name: a clear error before any work
+    out = Path(args.out) if args.out else None
+    print(f"{scenario.name}: {args.episodes} episode(s), seed {args.seed}, planner "
+          f"{args.planner or scenario.stack.planner.type}", file=sys.stderr)
+    result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
+                          record=args.record, plot=args.plot)
+    print(format_summary_table(result.summary))
+    if out is not None:
+        print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json"
+              f"{', PNGs' if args.plot else ''}{', .rrd recordings' if args.record else ''})")
+    return 0
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from jppd_core.scenario_loading import main_validate
+
+    return main_validate(args.files)
+
+
+def _cmd_plugins(args: argparse.Namespace) -> int:
+    from jppd_core.interfaces import COMPONENT_KINDS
+    from jppd_core.registry import Registry
+
+    registry = Registry.load()
+    listing = {kind: {name: registry.providers(kind)[name] for name in registry.names(kind)} for kind in COMPONENT_KINDS}
+    if args.json:
+        print(json.dumps({"components": listing, "failed": registry.failed}, indent=2, sort_keys=True))
+        return 0
+    for kind in COMPONENT_KINDS:
+        print(f"{kind}:")
+        for name, provider in listing[kind].items():
+            info = registry.info(kind, name)
+            print(f"  {name:24s} {provider:20s} {info.description}")
+    for name, why in registry.failed.items():
+        print(f"failed to load plugin {name}: {why}", file=sys.stderr)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="jppd", description="Robot navigation in shared spaces: simulate, plan, evaluate.")
+    parser.add_argument("--traceback", action="store_true", help="show the full traceback of user errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    run = sub.add_parser("run", help="run a scenario in closed loop and write its metrics")
+    run.add_argument("scenario", help="scenario YAML file")
+    run.add_argument("--episodes", type=int, default=1, help="number of episodes (default 1)")
+    run.add_argument("--seed", type=int, default=0, help="suite seed s: episode seeds are 200 s + e (default 0)")
+    run.add_argument("--planner", help="planner name, replacing the scenario's stack.planner")
+    run.add_argument("--out", help="output directory for episodes.jsonl, timings.jsonl, summary.json")
+    run.add_argument("--record", action="store_true", help="write a rerun .rrd per episode (no network)")
+    run.add_argument("--plot", action="store_true", help="write a PNG per episode")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a scenario key, e.g. participants.scripted.count=16 (repeatable)")
+    run.set_defaults(func=_cmd_run)
+
+    val = sub.add_parser("validate", help="check scenario files; exit 2 with one line per problem")
+    val.add_argument("files", nargs="+")
+    val.set_defaults(func=_cmd_validate)
+
+    plugins = sub.add_parser("plugins", help="list registered components by kind with their provider")
+    plugins.add_argument("--json", action="store_true")
+    plugins.set_defaults(func=_cmd_plugins)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "episodes", 1) is not None and getattr(args, "episodes", 1) < 1:
+        print("jppd run: --episodes: expected a positive integer", file=sys.stderr)
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except errors.UserError as exc:
+        if args.traceback:
+            raise
+        for line in exc.lines:
+            print(line, file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,55 @@
+"""Fault injection points of the closed loop.
+
+The loop calls each hook at its point in the control cycle; the default ``FaultHooks`` changes
+nothing. A fault injector (the safety layer builds one from the scenario's ``faults`` section)
+subclasses it, draws from its own streams (``fault/<name>``), and records each occurrence in
+``occurrences`` so the metrics can count them. Components that can be forced to fail (solvers)
+ask ``force_failure(component, cycle)``; the hooks object reaches them through
+``ComponentContext.extras["faults"]``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from jppd_core.types import Command, LidarScan, Plan, Tracks
+
+
+class FaultHooks:
+    """No faults: every hook returns its input unchanged."""
+
+    def __init__(self) -> None:
+        self.occurrences: list[dict[str, Any]] = []
+
+    def reset(self, episode_seed: int) -> None:
+        """Start a new episode; draw fault schedules from ``fault/<name>`` streams here."""
+        self.occurrences = []
+
+    def record(self, t: float, kind: str, **detail: Any) -> None:
+        self.occurrences.append({"t": float(t), "kind": kind, **detail})
+
+    def on_scan(self, t: float, scan: LidarScan | None) -> LidarScan | None:
+        """Sensor faults: dropout, noise, blackout (None = no scan this cycle)."""
+        return scan
+
+    def on_localization(self, t: float, position: np.ndarray, heading: float) -> tuple[np.ndarray, float]:
+        """Localization faults: drift and jumps of the pose the robot believes (world frame)."""
+        return position, heading
+
+    def on_tracks(self, t: float, tracks: Tracks) -> Tracks:
+        """Tracker faults: e.g. freeze (return the previous tracks with their old stamp)."""
+        return tracks
+
+    def on_plan(self, t: float, plan: Plan) -> Plan:
+        """Planner output faults: e.g. non-finite commands on a share of cycles."""
+        return plan
+
+    def on_actuation(self, t: float, command: Command) -> Command:
+        """Actuation faults: e.g. delay (return a command from an earlier cycle)."""
+        return command
+
+    def force_failure(self, component: str, cycle: int) -> bool:
+        """Whether ``component``'s solver must fail this cycle (forced solver failures)."""
+        return False

@@ -1,0 +1,329 @@
+"""The closed loop: sense -> track -> predict -> plan -> filter -> actuate -> physics.
+
+``ClosedLoop.run(episode_seed)`` plays one episode and its counterfactual twin and returns the
+recorded ``EpisodeHistory``. Every stage's output and latency is recorded; each runtime failure
+has a declared fallback (brake) and a counter. No decision depends on wall-clock time.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from jppd_core import config, errors
+from jppd_core.faults import FaultHooks
+from jppd_core.history import EpisodeHistory, ParticipantTrace, PredictionRecord
+from jppd_core.interfaces import (
+    Component,
+    ComponentContext,
+    FilterInput,
+    Guidance,
+    GuidanceContext,
+    Planner,
+    Predictor,
+    SafetyFilter,
+    Tracker,
+)
+from jppd_core.sim.world import World
+from jppd_core.streams import stream_int
+from jppd_core.types import Command, FilterResult, Forecast, Observation, Plan, RobotLimits, Tracks
+
+STAGES = ("tracker", "predictor", "planner", "guidance", "filter", "cycle")
+
+
+@dataclass
+class Stack:
+    """The five components of one run, built from ``scenario.stack`` or passed in code."""
+
+    tracker: Tracker
+    predictor: Predictor
+    planner: Planner
+    guidance: Guidance
+    safety_filter: SafetyFilter
+    planner_name: str = "planner"
+
+    def components(self) -> dict[str, Component]:
+        return {"tracker": self.tracker, "predictor": self.predictor, "planner": self.planner,
+                "guidance": self.guidance, "safety_filter": self.safety_filter}
+
+
+def robot_limits(scenario: config.Scenario) -> RobotLimits:
+    r = scenario.robot
+    return RobotLimits(r.kinematics, r.radius, r.max_speed, r.max_accel, r.max_yaw_rate)
+
+
+def build_stack(
+    scenario: config.Scenario,
+    registry: Any,
+    faults: FaultHooks | None = None,
+    overrides: dict[str, config.ComponentSpec] | None = None,
+) -> Stack:
+    """Create the scenario's components through the registry (guidance first: planners get it)."""
+    specs = {k: getattr(scenario.stack, k) for k in ("tracker", "predictor", "planner", "guidance", "safety_filter")}
+    specs.update(overrides or {})
+    ep = scenario.episode
+    limits = robot_limits(scenario)
+
+    def context(kind: str, extras: dict[str, Any]) -> ComponentContext:
+        return ComponentContext(
+            control_period=ep.control_period, horizon_steps=ep.horizon_steps,
+            history_steps=ep.history_steps, robot=limits,
+            rng=np.random.default_rng(0), extras=extras,
+        )
+
+    hooks = faults or FaultHooks()
+    guidance = registry.create("guidance", specs["guidance"], context("guidance", {"faults": hooks}))
+    shared = {"faults": hooks, "guidance": guidance}
+    return Stack(
+        tracker=registry.create("tracker", specs["tracker"], context("tracker", shared)),
+        predictor=registry.create("predictor", specs["predictor"], context("predictor", shared)),
+        planner=registry.create("planner", specs["planner"], context("planner", shared)),
+        guidance=guidance,
+        safety_filter=registry.create("safety_filter", specs["safety_filter"], context("safety_filter", shared)),
+        planner_name=specs["planner"].type,
+    )
+
+
+def _trace(positions: list, velocities: list, active: list) -> ParticipantTrace:
+    n = positions[0].shape[0] if positions else 0
+    return ParticipantTrace(
+        positions=np.array(positions, dtype=float).reshape(-1, n, 2),
+        velocities=np.array(velocities, dtype=float).reshape(-1, n, 2),
+        active=np.array(active, dtype=bool).reshape(-1, n),
+    )
+
+
+def simulate_participants(scenario: config.Scenario, episode_seed: int, mode: str = "twin",
+                          robot_parked: bool = False, until: float | None = None) -> ParticipantTrace:
+    """Participants' trace from t = 0 with the robot absent (``twin``) or parked far away.
+
+    Runs the warm-up, then zero robot commands up to ``until`` [s] (default: the time limit).
+    """
+    world = World(scenario, episode_seed, mode=mode)
+    world.reset(robot_parked=robot_parked)
+    while world.cycle < 0:
+        world.step(np.zeros(2), 0.0)
+    end = world.time_limit if until is None else until
+    pos, vel, act = [], [], []
+    while True:
+        pos.append(world.participant_positions())
+        vel.append(world.participant_velocities())
+        act.append(world.active.copy())
+        if world.time >= end - 1e-9:
+            break
+        world.step(np.zeros(2), 0.0)
+    return _trace(pos, vel, act)
+
+
+class ClosedLoop:
+    """Runs episodes of one scenario with one stack.
+
+    Args:
+        scenario: the validated scenario.
+        stack: the components (``build_stack``).
+        faults: fault injection hooks (default: none).
+        compute_twin: also simulate the counterfactual twin (needed by the participant metrics).
+        keep_predictions: record forecasts for closed-loop ADE/FDE.
+    """
+
+    def __init__(self, scenario: config.Scenario, stack: Stack, faults: FaultHooks | None = None,
+                 compute_twin: bool = True, keep_predictions: bool = True):
+        self.scenario = scenario
+        self.stack = stack
+        self.faults = faults or FaultHooks()
+        self.compute_twin = compute_twin
+        self.keep_predictions = keep_predictions
+        self.world: World | None = None
+
+    def _reset_components(self, episode_seed: int) -> None:
+        for kind, comp in self.stack.components().items():
+            comp.reset(stream_int(episode_seed, f"component/{kind}"))
+        self.faults.reset(episode_seed)
+
+    def run(self, episode_seed: int, twin: ParticipantTrace | None = None) -> EpisodeHistory:
+        """Play one episode (and its twin unless given or disabled) and return its history."""
+        sc = self.scenario
+        ep = sc.episode
+        self._reset_components(episode_seed)
+        world = World(sc, episode_seed, mode="robot")
+        world.reset()
+        self.world = world
+        tracks: Tracks | None = None
+        while world.cycle < 0:  # robot-free warm-up: the tracker builds histories
+            obs = world.observe()
+            tracks = self._track(obs, tracks)
+            world.step(np.zeros(2), 0.0)
+
+        fallbacks: dict[str, int] = {}
+        events: list[dict[str, Any]] = []
+        rec: dict[str, list] = {k: [] for k in (
+            "times", "rpos", "rvel", "rhead", "ppos", "pvel", "pact", "clear", "sclear",
+            "nominal", "executed", "status", "slack", "plans")}
+        lat: dict[str, list[float]] = {s: [] for s in STAGES}
+        predictions: list[PredictionRecord] = []
+        outcome, collision_time, collision_with, at_fault = "timeout", None, None, None
+        previous_yaw: float | None = None
+
+        def count(kind: str, t: float, detail: str = "") -> None:
+            fallbacks[kind] = fallbacks.get(kind, 0) + 1
+            events.append({"t": round(t, 6), "kind": kind, "detail": detail[:200]})
+
+        def record_state() -> None:
+            rec["times"].append(world.time)
+            rec["rpos"].append(world.robot_position)
+            rec["rvel"].append(world.robot_velocity)
+            rec["rhead"].append(world.robot_heading)
+            rec["ppos"].append(world.participant_positions())
+            rec["pvel"].append(world.participant_velocities())
+            rec["pact"].append(world.active.copy())
+
+        while True:
+            record_state()
+            t = world.time
+            if t >= world.time_limit - 1e-9:
+                break
+            cycle_start = time.perf_counter()
+            position, heading = self.faults.on_localization(t, world.robot_position, world.robot_heading)
+            obs = world.observe(localization=(position, heading), previous_yaw=previous_yaw)
+            previous_yaw = obs.frame.yaw
+            scan = self.faults.on_scan(t, obs.scan)
+            if scan is not obs.scan:
+                obs = Observation(obs.stamp, obs.frame, obs.robot, obs.goal, scan, obs.odometry, obs.detections, obs.static_map)
+            tracks = self._track(obs, tracks, count)
+            lat["tracker"].append(self.stack.tracker.last_latency_s)
+            forecast = self._predict(obs, tracks, count)
+            lat["predictor"].append(self.stack.predictor.last_latency_s if forecast is not None else 0.0)
+            self.stack.guidance.prepare(GuidanceContext(
+                stamp=t, tracks=tracks, static_map=obs.static_map, robot_radius=sc.robot.radius,
+                dt=ep.control_period, scan=obs.scan))
+            lat["guidance"].append(self.stack.guidance.last_latency_s)
+            plan = self._plan(obs, tracks, forecast, count)
+            lat["planner"].append(self.stack.planner.last_latency_s)
+            nominal = plan.command if plan is not None else Command.stop()
+            result = self._filter(obs, tracks, nominal, plan, count)
+            lat["filter"].append(self.stack.safety_filter.last_latency_s)
+            command = result.command
+            if tracks is not None and t - tracks.stamp > ep.stale_timeout + 1e-9:
+                command = Command.stop()  # watchdog: stale perception means brake (SAFETY.md rule 5)
+                count("stale_tracks", t, f"tracks {t - tracks.stamp:.3f} s old")
+            command = self.faults.on_actuation(t, command)
+            v_world = obs.frame.vectors_to_world(np.array([command.vx, command.vy]))
+            facts = world.step(v_world, command.yaw_rate)
+            lat["cycle"].append(time.perf_counter() - cycle_start)
+            if facts["rejected_non_finite"]:
+                count("actuator_non_finite", t)
+            rec["clear"].append(facts["min_clearance"])
+            rec["sclear"].append(facts["min_static_clearance"])
+            rec["nominal"].append(np.array([*obs.frame.vectors_to_world(np.array([nominal.vx, nominal.vy]))
+                                            if nominal.is_finite() else [np.nan, np.nan], nominal.yaw_rate]))
+            rec["executed"].append(facts["executed"])
+            rec["status"].append(result.status)
+            rec["slack"].append(float(result.slack))
+            rec["plans"].append(obs.frame.points_to_world(plan.trajectory) if plan is not None and len(plan.trajectory) else np.zeros((0, 2)))
+            futures = plan.participant_futures if plan is not None and plan.participant_futures is not None else forecast
+            if self.keep_predictions and futures is not None and futures.trajectories.size:
+                predictions.append(PredictionRecord(
+                    step=len(rec["status"]) - 1, ids=futures.ids.copy(),
+                    trajectories=obs.frame.points_to_world(futures.trajectories),
+                    weights=futures.weights.copy()))
+            # Termination, precedence collision > success > timeout.
+            clear = facts["min_clearance"]
+            if (clear.size and float(np.min(clear)) < 0.0) or facts["min_static_clearance"] < 0.0:
+                outcome, collision_time = "collision", world.time
+                if clear.size and float(np.min(clear)) < facts["min_static_clearance"]:
+                    j = int(np.argmin(clear))
+                    collision_with = f"participant:{j}"
+                    toward = world.participant_positions()[j] - world.robot_position
+                    toward /= max(float(np.linalg.norm(toward)), 1e-9)
+                    at_fault = bool(float(world.robot_velocity @ toward) > sc.metrics.at_fault_speed)
+                else:
+                    collision_with = "static"
+                    at_fault = bool(np.linalg.norm(world.robot_velocity) > sc.metrics.at_fault_speed)
+                record_state()
+                break
+            if np.linalg.norm(world.robot_position - world.route.goal) <= ep.goal_tolerance:
+                outcome = "success"
+                record_state()
+                break
+
+        twin_trace = twin
+        if twin_trace is None and self.compute_twin:
+            twin_trace = simulate_participants(sc, episode_seed, mode="twin")
+        n = world.specs.count
+        steps = len(rec["status"])
+        return EpisodeHistory(
+            scenario=sc.name, family=sc.family, episode_seed=int(episode_seed),
+            planner=self.stack.planner_name, control_period=ep.control_period,
+            substeps=ep.substeps, time_limit=world.time_limit,
+            robot_radius=sc.robot.radius, max_speed=sc.robot.max_speed, max_accel=sc.robot.max_accel,
+            start=world.route.start, goal=world.route.goal, goal_tolerance=ep.goal_tolerance,
+            shortest_path_m=world.shortest_path_m,
+            times=np.array(rec["times"]), robot_positions=np.array(rec["rpos"]).reshape(-1, 2),
+            robot_velocities=np.array(rec["rvel"]).reshape(-1, 2), robot_headings=np.array(rec["rhead"]),
+            participant_radii=world.specs.radii.copy(), participant_pref_speeds=world.specs.pref_speeds.copy(),
+            participant_classes=world.specs.classes, participant_reactive=world.specs.reactive.copy(),
+            participants=_trace(rec["ppos"], rec["pvel"], rec["pact"]), twin=twin_trace,
+            min_clearance_per_cycle=np.array(rec["clear"], dtype=float).reshape(steps, n),
+            min_static_clearance_per_cycle=np.array(rec["sclear"], dtype=float).reshape(steps),
+            nominal_commands=np.array(rec["nominal"], dtype=float).reshape(steps, 3),
+            executed_commands=np.array(rec["executed"], dtype=float).reshape(steps, 3),
+            filter_status=list(rec["status"]), filter_slack=np.array(rec["slack"], dtype=float),
+            outcome=outcome, collision_time=collision_time, collision_with=collision_with,
+            robot_at_fault=at_fault, fallbacks=fallbacks, events=events + self.faults.occurrences,
+            predictions=predictions,
+            latencies={k: np.array(v) for k, v in lat.items()},
+            planned_trajectories=rec["plans"],
+        )
+
+    # ------------------------------------------------------------------ stages with fallbacks
+    def _track(self, obs: Observation, previous: Tracks | None, count=None) -> Tracks:
+        try:
+            tracks = self.stack.tracker.update(obs)
+        except errors.ComponentFailure as exc:
+            if count:
+                count(exc.kind, obs.stamp, str(exc))
+            return previous if previous is not None else Tracks.empty(obs.stamp, self.scenario.episode.history_steps, self.scenario.episode.control_period)
+        return self.faults.on_tracks(obs.stamp, tracks)
+
+    def _predict(self, obs: Observation, tracks: Tracks, count) -> Forecast | None:
+        planner = self.stack.planner
+        if planner.predicts_jointly or not planner.uses_predictions:
+            return None
+        try:
+            forecast = self.stack.predictor.predict(tracks, obs)
+        except errors.ComponentFailure as exc:
+            count(exc.kind, obs.stamp, str(exc))
+            return None
+        if not np.all(np.isfinite(forecast.trajectories)):
+            count("non_finite_forecast", obs.stamp)
+            return None
+        return forecast
+
+    def _plan(self, obs: Observation, tracks: Tracks, forecast: Forecast | None, count) -> Plan | None:
+        try:
+            plan = self.stack.planner.plan(obs, tracks, forecast)
+        except errors.ComponentFailure as exc:
+            count(exc.kind, obs.stamp, str(exc))
+            return None
+        except Exception as exc:  # a plugin bug must not take the robot down: brake and count
+            count("planner_exception", obs.stamp, f"{type(exc).__name__}: {exc}")
+            return None
+        plan = self.faults.on_plan(obs.stamp, plan)
+        if not plan.command.is_finite():
+            count("non_finite_output", obs.stamp, "planner command")
+            return None
+        return plan
+
+    def _filter(self, obs: Observation, tracks: Tracks, nominal: Command, plan: Plan | None, count) -> FilterResult:
+        try:
+            result = self.stack.safety_filter.filter(FilterInput(obs, tracks, nominal, plan))
+        except Exception as exc:
+            count("filter_failure", obs.stamp, f"{type(exc).__name__}: {exc}")
+            return FilterResult(obs.stamp, Command.stop(), nominal, "brake")
+        if not result.command.is_finite():
+            count("non_finite_output", obs.stamp, "filter command")
+            return FilterResult(obs.stamp, Command.stop(), nominal, "brake")
+        return result

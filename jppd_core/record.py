@@ -1,0 +1,362 @@
+"""Episode figures (PNG) and recordings (rerun ``.rrd``) read from an ``EpisodeHistory``.
+
+Both observe a finished episode and never steer it. matplotlib is used through its Agg canvas
+directly (no pyplot, so no global backend is switched); rerun is imported inside
+``record_episode`` only, so importing this module pulls in neither. The recording goes straight
+to a file: no viewer is spawned and no network port is opened.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from jppd_core.errors import UserError
+from jppd_core.history import EpisodeHistory
+from jppd_core.types import StaticMap
+
+CLASS_COLOURS: dict[str, str] = {
+    "pedestrian": "#1f77b4",
+    "cart": "#ff7f0e",
+    "wheelchair": "#2ca02c",
+    "obstacle": "#9467bd",
+}
+OTHER_COLOUR = "#7f7f7f"
+ROBOT_COLOUR = "#d62728"
+CLEARANCE_CAP_M = 5.0  # the clearance axis stops here so the interesting band near 0 stays legible
+
+
+class MissingDependencyError(UserError, ImportError):
+    """An optional dependency is not installed; the message names the install command."""
+
+
+def _class_colour(name: str) -> str:
+    return CLASS_COLOURS.get(name, OTHER_COLOUR)
+
+
+def _every_second(history: EpisodeHistory) -> int:
+    """Stride of state rows closest to 1 s."""
+    return max(1, int(round(1.0 / history.control_period)))
+
+
+def _masked(positions: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """(T, 2) positions with NaN where inactive (breaks the drawn line)."""
+    out = np.array(positions, dtype=np.float64, copy=True)
+    out[~np.asarray(active, dtype=bool)] = np.nan
+    return out
+
+
+def _collision_point(history: EpisodeHistory) -> np.ndarray | None:
+    if history.collision_time is None:
+        return None
+    t = history.times
+    x = np.interp(history.collision_time, t, history.robot_positions[:, 0])
+    y = np.interp(history.collision_time, t, history.robot_positions[:, 1])
+    return np.array([x, y])
+
+
+def _circle_polyline(cx: float, cy: float, r: float, n: int = 32) -> np.ndarray:
+    a = np.linspace(0.0, 2.0 * np.pi, n + 1)
+    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1)
+
+
+def plot_episode(
+    history: EpisodeHistory,
+    static_map: StaticMap,
+    path: Path | str,
+    title: str | None = None,
+    *,
+    bounds: tuple[float, float, float, float] | None = None,
+    near_miss_m: float = 0.2,
+) -> Path:
+    """Write a 1600 x 800 PNG: the map with every path (left), clearance and speed over time (right).
+
+    Args:
+        history: the episode (world frame).
+        static_map: walls and props, world frame.
+        path: output ``.png``.
+        title: figure title; default names scenario, planner, seed and outcome.
+        bounds: (xmin, ymin, xmax, ymax) [m] world bounds drawn as a dashed box; default none,
+            and the view fits the map and the paths.
+        near_miss_m: [m] threshold line on the clearance panel.
+
+    Returns:
+        ``path``.
+    """
+    from matplotlib import colormaps, colors
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
+    from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Circle, Polygon, Rectangle
+
+    path = Path(path)
+    times = np.asarray(history.times, dtype=np.float64)
+    robot = np.asarray(history.robot_positions, dtype=np.float64)
+    n_states = times.shape[0]
+    stride = _every_second(history)
+    norm = colors.Normalize(vmin=float(times[0]), vmax=float(max(times[-1], times[0] + 1e-9)))
+    cmap = colormaps["viridis"]
+
+    fig = Figure(figsize=(16, 8), dpi=100, layout="constrained")
+    FigureCanvasAgg(fig)
+    ax_map, ax_t = fig.subplots(1, 2, width_ratios=[1.1, 1.0])
+    fig.suptitle(
+        title or f"{history.scenario}  |  {history.planner}  |  seed {history.episode_seed}  |  {history.outcome}",
+        fontsize=15,
+    )
+
+    # --- static map
+    if len(static_map.segments):
+        ax_map.add_collection(LineCollection(static_map.segments, colors="black", linewidths=2.0, zorder=2))
+    for cx, cy, r in static_map.discs:
+        ax_map.add_patch(Circle((cx, cy), r, facecolor="0.75", edgecolor="0.3", zorder=2))
+    for poly in static_map.polygons:
+        ax_map.add_patch(Polygon(poly, closed=True, facecolor="0.75", edgecolor="0.3", zorder=2))
+    if bounds is not None:
+        ax_map.add_patch(Rectangle(bounds[:2], bounds[2] - bounds[0], bounds[3] - bounds[1],
+                                   fill=False, linestyle="--", edgecolor="0.4", zorder=1))
+
+    # --- participants (thin, class colour, markers every ~1 s fading in from faint to strong)
+    trace = history.participants
+    n_part = int(np.asarray(history.participant_radii).shape[0])
+    alpha_ramp = np.linspace(0.15, 0.9, n_states)
+    classes_seen: list[str] = []
+    for i in range(n_part):
+        cls = history.participant_classes[i] if i < len(history.participant_classes) else "other"
+        col = _class_colour(cls)
+        if cls not in classes_seen:
+            classes_seen.append(cls)
+        act = np.asarray(trace.active[:, i], dtype=bool)
+        if not act.any():
+            continue
+        p = _masked(trace.positions[:, i], act)
+        ax_map.plot(p[:, 0], p[:, 1], color=col, linewidth=1.0, alpha=0.55, zorder=3)
+        idx = np.arange(0, n_states, stride)
+        idx = idx[act[idx]]
+        rgba = np.tile(colors.to_rgba(col), (len(idx), 1))
+        rgba[:, 3] = alpha_ramp[idx]
+        ax_map.scatter(p[idx, 0], p[idx, 1], s=14, c=rgba, edgecolors="none", zorder=3)
+        last = np.flatnonzero(act)[-1]
+        ax_map.add_patch(Circle(tuple(p[last]), float(history.participant_radii[i]), facecolor=col,
+                                alpha=0.25, edgecolor=col, zorder=3))
+        ax_map.annotate(str(i), tuple(p[last]), fontsize=8, color=col, ha="center", va="center", zorder=4)
+        if history.twin is not None:
+            tw_act = np.asarray(history.twin.active[:n_states, i], dtype=bool)
+            tw = _masked(history.twin.positions[:n_states, i], tw_act)
+            ax_map.plot(tw[:, 0], tw[:, 1], color=col, linewidth=1.0, linestyle="--", alpha=0.45, zorder=3)
+
+    # --- robot: path coloured by time, footprints every ~1 s, start, goal
+    if n_states > 1:
+        segs = np.stack([robot[:-1], robot[1:]], axis=1)
+        lc = LineCollection(segs, cmap=cmap, norm=norm, linewidths=2.8, zorder=5)
+        lc.set_array(0.5 * (times[:-1] + times[1:]))
+        ax_map.add_collection(lc)
+        cbar = fig.colorbar(lc, ax=ax_map, shrink=0.8, pad=0.01)
+        cbar.set_label("robot time [s]", fontsize=11)
+    for k in range(0, n_states, stride):
+        ax_map.add_patch(Circle(tuple(robot[k]), history.robot_radius, fill=False,
+                                edgecolor=cmap(norm(times[k])), linewidth=0.9, zorder=5))
+    ax_map.plot(*history.start, marker="o", markersize=11, color="white", markeredgecolor="black", zorder=6)
+    ax_map.plot(*history.goal, marker="*", markersize=17, color="gold", markeredgecolor="black", zorder=6)
+    ax_map.add_patch(Circle(tuple(history.goal), history.goal_tolerance, fill=False, edgecolor="goldenrod",
+                            linestyle="--", linewidth=1.5, zorder=6))
+    hit = _collision_point(history)
+    if hit is not None:
+        ax_map.plot(*hit, marker="X", markersize=18, color=ROBOT_COLOUR, markeredgecolor="black", zorder=7)
+        ax_map.add_patch(Circle(tuple(hit), history.robot_radius, fill=False, edgecolor=ROBOT_COLOUR,
+                                linewidth=2.0, zorder=7))
+
+    # --- view and legend
+    pts = [robot, np.asarray(history.start)[None], np.asarray(history.goal)[None]]
+    if n_part:
+        pa = np.asarray(trace.positions, dtype=np.float64)[np.asarray(trace.active, dtype=bool)]
+        pts.append(pa.reshape(-1, 2))
+    if len(static_map.segments):
+        pts.append(static_map.segments.reshape(-1, 2))
+    if bounds is not None:
+        pts.append(np.array([bounds[:2], bounds[2:]], dtype=np.float64))
+    allp = np.concatenate([p for p in pts if len(p)], axis=0)
+    allp = allp[np.all(np.isfinite(allp), axis=1)]
+    lo, hi = allp.min(axis=0) - 0.5, allp.max(axis=0) + 0.5
+    ax_map.set_xlim(lo[0], hi[0])
+    ax_map.set_ylim(lo[1], hi[1])
+    ax_map.set_aspect("equal")
+    ax_map.set_xlabel("x [m]", fontsize=11)
+    ax_map.set_ylabel("y [m]", fontsize=11)
+    ax_map.grid(True, alpha=0.25)
+    handles = [
+        Line2D([], [], color=cmap(0.6), linewidth=2.8, label="robot (colour = time)"),
+        Line2D([], [], marker="o", color="white", markeredgecolor="black", linestyle="none", markersize=9, label="start"),
+        Line2D([], [], marker="*", color="gold", markeredgecolor="black", linestyle="none", markersize=13,
+               label=f"goal (+/- {history.goal_tolerance:g} m)"),
+    ]
+    handles += [Line2D([], [], color=_class_colour(c), marker="o", markersize=4, linewidth=1.0, label=c)
+                for c in classes_seen]
+    if history.twin is not None and n_part:
+        handles.append(Line2D([], [], color="0.3", linestyle="--", linewidth=1.0, label="counterfactual twin"))
+    if hit is not None:
+        handles.append(Line2D([], [], marker="X", color=ROBOT_COLOUR, markeredgecolor="black", linestyle="none",
+                              markersize=12, label=f"collision ({history.collision_with or '?'})"))
+    ax_map.legend(handles=handles, loc="upper left", fontsize=9, framealpha=0.85)
+
+    # --- clearance and speed over time
+    t_cyc = times[: history.steps]
+    clear = np.asarray(history.min_clearance_per_cycle, dtype=np.float64).reshape(history.steps, -1)
+    part_min = clear.min(axis=1) if clear.shape[1] else np.full(history.steps, np.inf)
+    part_min = np.where(np.isfinite(part_min), part_min, np.nan)
+    static_c = np.asarray(history.min_static_clearance_per_cycle, dtype=np.float64)
+    static_c = np.where(np.isfinite(static_c), static_c, np.nan)
+    if history.steps:
+        ax_t.step(t_cyc, part_min, where="post", color="#1f77b4", linewidth=2.0, label="min clearance to participants")
+        ax_t.step(t_cyc, static_c, where="post", color="0.35", linewidth=1.6, label="clearance to walls and props")
+    ax_t.axhline(near_miss_m, color="#ff7f0e", linestyle="--", linewidth=1.3, label=f"near miss ({near_miss_m:g} m)")
+    ax_t.axhline(0.0, color=ROBOT_COLOUR, linewidth=1.3, label="contact (0 m)")
+    if history.collision_time is not None:
+        ax_t.axvline(history.collision_time, color=ROBOT_COLOUR, linestyle=":", linewidth=1.5)
+    finite = np.concatenate([part_min[np.isfinite(part_min)], static_c[np.isfinite(static_c)]])
+    top = min(float(finite.max()) + 0.2, CLEARANCE_CAP_M) if finite.size else 1.0
+    bottom = min(float(finite.min()) - 0.1, -0.1) if finite.size else -0.1
+    ax_t.set_ylim(bottom, max(top, near_miss_m + 0.3))
+    ax_t.set_xlim(float(times[0]), float(times[-1]) if n_states > 1 else float(times[0]) + 1.0)
+    ax_t.set_xlabel("time [s]", fontsize=11)
+    ax_t.set_ylabel(f"clearance [m] (axis capped at {CLEARANCE_CAP_M:g} m)", fontsize=11)
+    ax_t.grid(True, alpha=0.3)
+    ax_s = ax_t.twinx()
+    speed = np.hypot(history.robot_velocities[:, 0], history.robot_velocities[:, 1])
+    ax_s.plot(times, speed, color="#2ca02c", linewidth=1.3, alpha=0.8, label="robot speed")
+    ax_s.axhline(history.max_speed, color="#2ca02c", linestyle=":", linewidth=1.0, alpha=0.7)
+    ax_s.set_ylim(0.0, 1.15 * max(history.max_speed, float(np.nanmax(speed)) if speed.size else 0.0, 1e-3))
+    ax_s.set_ylabel("robot speed [m/s]", color="#2ca02c", fontsize=11)
+    ax_s.tick_params(axis="y", colors="#2ca02c")
+    h1, l1 = ax_t.get_legend_handles_labels()
+    h2, l2 = ax_s.get_legend_handles_labels()
+    ax_t.legend(h1 + h2, l1 + l2, loc="upper right", fontsize=9, framealpha=0.85)
+    ax_t.set_title(f"outcome: {history.outcome}", fontsize=12)
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    return path
+
+
+def _rgba(hex_colour: str, alpha: float = 1.0) -> tuple[int, int, int, int]:
+    h = hex_colour.lstrip("#")
+    return int(h[0:2], 16), int(h[2:4], 16), int(h[4:6], 16), int(round(255 * alpha))
+
+
+def record_episode(
+    history: EpisodeHistory,
+    static_map: StaticMap,
+    path: Path | str,
+    *,
+    plans: Mapping[int, np.ndarray] | Sequence[np.ndarray | None] | None = None,
+    application_id: str = "jppd",
+    prediction_samples: int = 3,
+) -> Path:
+    """Write a rerun ``.rrd`` recording of the episode on the ``sim_time`` timeline.
+
+    Entities: ``world/map/*`` (LineStrips2D, static), ``world/start``, ``world/goal``,
+    ``world/robot`` (Points2D with its radius), ``world/participants`` (active ones: radii, class
+    colours, ids as labels), ``world/twin``, ``world/robot/plan`` (when ``plans`` has the cycle),
+    ``world/predictions`` (first ``prediction_samples`` forecast samples) and scalar series under
+    ``metrics/``. The stream writes only to ``path``: no viewer, no network.
+
+    Args:
+        history: the episode (world frame).
+        static_map: walls and props, world frame.
+        path: output ``.rrd``.
+        plans: per control cycle, the robot's planned trajectory (K, 2) [m] in the world frame
+            (the history does not store plans); a mapping cycle -> array or a sequence with
+            ``None`` gaps.
+        application_id: rerun application id.
+        prediction_samples: forecast samples drawn per recorded prediction.
+
+    Returns:
+        ``path``.
+
+    Raises:
+        MissingDependencyError: rerun-sdk is not installed.
+    """
+    try:
+        import rerun as rr
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise MissingDependencyError(
+            ["record_episode needs the rerun SDK, which is not installed: pip install rerun-sdk"]
+        ) from exc
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    rec = rr.RecordingStream(
+        application_id,
+        recording_id=f"{history.scenario}-{history.planner}-{history.episode_seed}",
+    )
+    rec.save(path)  # file sink first: nothing is buffered for, or sent to, a viewer
+    rec.set_log_time_enabled(False)  # only sim_time: the file does not carry wall-clock timelines
+    rec.set_log_tick_enabled(False)
+
+    # --- static
+    if len(static_map.segments):
+        rec.log("world/map/walls", rr.LineStrips2D(np.asarray(static_map.segments), colors=[(20, 20, 20, 255)]),
+                static=True)
+    props = [_circle_polyline(cx, cy, r) for cx, cy, r in static_map.discs]
+    props += [np.concatenate([p, p[:1]], axis=0) for p in static_map.polygons]
+    if props:
+        rec.log("world/map/props", rr.LineStrips2D(props, colors=[(90, 90, 90, 255)]), static=True)
+    rec.log("world/start", rr.Points2D([history.start], radii=[0.1], colors=[(255, 255, 255, 255)], labels=["start"]),
+            static=True)
+    rec.log("world/goal", rr.LineStrips2D([_circle_polyline(*history.goal, history.goal_tolerance)],
+                                          colors=[(218, 165, 32, 255)], labels=["goal"]), static=True)
+
+    n_states = int(history.times.shape[0])
+    n_part = int(np.asarray(history.participant_radii).shape[0])
+    classes = tuple(history.participant_classes) + ("other",) * max(0, n_part - len(history.participant_classes))
+    part_rgba = np.array([_rgba(_class_colour(c)) for c in classes[:n_part]], dtype=np.uint8).reshape(-1, 4)
+    twin_rgba = np.array([_rgba(_class_colour(c), 0.35) for c in classes[:n_part]], dtype=np.uint8).reshape(-1, 4)
+    labels = np.array([f"{i} {classes[i]}" for i in range(n_part)], dtype=object)
+    radii = np.asarray(history.participant_radii, dtype=np.float32)
+    plan_at = _plans_by_cycle(plans)
+    preds_at: dict[int, Any] = {p.step: p for p in history.predictions}
+    clear = np.asarray(history.min_clearance_per_cycle, dtype=np.float64).reshape(history.steps, -1)
+
+    for k in range(n_states):
+        rec.set_time("sim_time", duration=float(history.times[k]))
+        rec.log("world/robot", rr.Points2D([history.robot_positions[k]], radii=[history.robot_radius],
+                                           colors=[_rgba(ROBOT_COLOUR)], labels=["robot"]))
+        act = np.asarray(history.participants.active[k], dtype=bool)
+        rec.log("world/participants", rr.Points2D(history.participants.positions[k][act], radii=radii[act],
+                                                  colors=part_rgba[act], labels=list(labels[act])))
+        if history.twin is not None and k < history.twin.positions.shape[0]:
+            tact = np.asarray(history.twin.active[k], dtype=bool)
+            rec.log("world/twin", rr.Points2D(history.twin.positions[k][tact], radii=radii[tact],
+                                              colors=twin_rgba[tact]))
+        plan = plan_at.get(k)
+        if plan is not None:
+            traj = np.concatenate([history.robot_positions[k][None], np.asarray(plan, dtype=np.float64).reshape(-1, 2)])
+            rec.log("world/robot/plan", rr.LineStrips2D([traj], colors=[_rgba(ROBOT_COLOUR, 0.8)]))
+        pred = preds_at.get(k)
+        if pred is not None:
+            traj = np.asarray(pred.trajectories, dtype=np.float64)[:prediction_samples]  # (M', N, K, 2)
+            strips = traj.reshape(-1, traj.shape[-2], 2)
+            rec.log("world/predictions", rr.LineStrips2D(list(strips), colors=[(120, 120, 200, 120)]))
+        rec.log("metrics/speed", rr.Scalars([float(np.hypot(*history.robot_velocities[k]))]))
+        if k < history.steps:
+            m = clear[k].min() if clear.shape[1] else np.inf
+            if np.isfinite(m):
+                rec.log("metrics/clearance/participants", rr.Scalars([float(m)]))
+            s = float(history.min_static_clearance_per_cycle[k])
+            if np.isfinite(s):
+                rec.log("metrics/clearance/static", rr.Scalars([s]))
+
+    rec.flush()
+    rec.disconnect()  # closes the file sink (writes the footer)
+    return path
+
+
+def _plans_by_cycle(plans: Mapping[int, np.ndarray] | Sequence[np.ndarray | None] | None) -> dict[int, np.ndarray]:
+    if plans is None:
+        return {}
+    if isinstance(plans, Mapping):
+        return {int(k): v for k, v in plans.items() if v is not None}
+    return {k: v for k, v in enumerate(plans) if v is not None}

@@ -1,0 +1,197 @@
+"""Analytic 2D ray casting: the simulated planar LiDAR and line-of-sight tests (world frame).
+
+Shapes are circles (participants, disc props) and zero-thickness segments (walls, polygon
+edges). Everything is vectorised over beams x shapes; the first hit along a ray wins, so
+occlusion needs no extra step.
+
+Randomness (``simulate_scan``): every scan draws exactly ``B`` standard normals (range noise)
+and then ``B`` uniforms (dropout), whatever the beams hit, so the state of the sensor's stream
+after a scan does not depend on the world: removing a participant shifts no later draw
+(EVALUATION.md, counterfactual twin).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from jppd_core import config
+
+_PARALLEL_EPS = 1e-12  # |d x e| below this: ray and segment are parallel (no hit)
+
+
+def _as_discs(discs: np.ndarray | None) -> np.ndarray:
+    return np.zeros((0, 3)) if discs is None else np.asarray(discs, dtype=np.float64).reshape(-1, 3)
+
+
+def _as_segments(segments: np.ndarray | None) -> np.ndarray:
+    return np.zeros((0, 2, 2)) if segments is None else np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+
+
+def cast_rays(
+    origin: np.ndarray,
+    angles: np.ndarray,
+    range_max: float,
+    discs: np.ndarray | None,
+    segments: np.ndarray | None,
+) -> np.ndarray:
+    """Distance along each ray to the first disc or segment it hits.
+
+    Args:
+        origin: (2,) [m] ray origin, world frame.
+        angles: (B,) [rad] ray directions, world frame.
+        range_max: [m] hits farther than this are reported as ``inf``.
+        discs: (C, 3) [m] centre x, y and radius; ``None`` or empty for none. A disc that
+            contains the origin is hit at range 0 (so ``simulate_scan`` drops it below
+            ``range_min``): do not pass the sensor's own body.
+        segments: (S, 2, 2) [m] segment end points; ``None`` or empty for none. Rays parallel
+            to a segment do not hit it.
+
+    Returns:
+        (B,) [m] range of the first hit, ``inf`` where nothing is hit within ``range_max``.
+    """
+    o = np.asarray(origin, dtype=np.float64).reshape(2)
+    a = np.asarray(angles, dtype=np.float64).reshape(-1)
+    d = np.stack([np.cos(a), np.sin(a)], axis=-1)  # (B, 2) unit directions
+    best = np.full(a.shape[0], np.inf)
+
+    dc = _as_discs(discs)
+    if len(dc):
+        m = o - dc[:, :2]  # (C, 2) centre -> origin
+        c = np.einsum("ij,ij->i", m, m) - dc[:, 2] ** 2  # (C,) < 0: origin inside
+        b = d @ m.T  # (B, C) projection of m on the ray
+        disc_ = b * b - c
+        hit = disc_ >= 0.0
+        with np.errstate(invalid="ignore"):
+            t = -b - np.sqrt(np.where(hit, disc_, 0.0))  # entry point
+        t = np.where(c < 0.0, 0.0, t)
+        t = np.where(hit & (t >= 0.0), t, np.inf)
+        best = np.minimum(best, t.min(axis=1))
+
+    sg = _as_segments(segments)
+    if len(sg):
+        p, e = sg[:, 0], sg[:, 1] - sg[:, 0]  # (S, 2)
+        w = p - o  # (S, 2) origin -> segment start
+        denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # (B, S) d x e
+        w_x_e = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]  # (S,)
+        w_x_d = w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]  # (B, S)
+        ok = np.abs(denom) > _PARALLEL_EPS
+        safe = np.where(ok, denom, 1.0)
+        t = w_x_e[None, :] / safe
+        u = w_x_d / safe
+        t = np.where(ok & (t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
+        best = np.minimum(best, t.min(axis=1))
+
+    return np.where(best <= range_max, best, np.inf)
+
+
+def beam_angles(lidar: config.Lidar) -> np.ndarray:
+    """(B,) [rad] beam directions in the sensor frame, centred on its x-axis (the heading).
+
+    A full circle (``fov_deg`` 360) has ``B`` evenly spaced beams from -pi (no duplicate at +pi,
+    a beam at 0 when ``B`` is even); a partial field of view spans [-fov/2, +fov/2] inclusive.
+    """
+    fov = np.deg2rad(lidar.fov_deg)
+    if lidar.fov_deg >= 360.0:
+        return -np.pi + 2.0 * np.pi * np.arange(lidar.beams) / lidar.beams
+    return np.linspace(-fov / 2.0, fov / 2.0, lidar.beams)
+
+
+def simulate_scan(
+    origin: np.ndarray,
+    heading: float,
+    lidar: config.Lidar,
+    discs: np.ndarray | None,
+    segments: np.ndarray | None,
+    rng: np.random.Generator,
+) -> tuple[np.ndarray, np.ndarray]:
+    """One noisy LiDAR scan from ``origin`` looking along ``heading``.
+
+    The caller excludes the robot's own disc from ``discs`` (it would hide everything at range 0).
+    Noise: ``range + N(0, noise_std)``; then a beam is dropped (``inf``) with probability
+    ``dropout``; noisy returns below ``range_min`` or above ``range_max`` become ``inf``.
+
+    Args:
+        origin: (2,) [m] sensor position, world frame.
+        heading: [rad] sensor x-axis in the world frame.
+        lidar: beams, range limits, field of view, noise and dropout.
+        discs: (C, 3) [m] participants and disc props (centre x, y, radius), world frame.
+        segments: (S, 2, 2) [m] walls and polygon edges, world frame.
+        rng: the sensor's own stream; each call draws B normals then B uniforms.
+
+    Returns:
+        angles (B,) [rad] in the sensor frame and ranges (B,) [m] (``inf``: no return).
+    """
+    angles = beam_angles(lidar)
+    true = cast_rays(origin, angles + heading, lidar.range_max, discs, segments)
+    b = angles.shape[0]
+    noise = rng.standard_normal(b)  # drawn for every beam, hit or not
+    drop = rng.random(b) < lidar.dropout  # drawn for every beam, hit or not
+    ranges = true + lidar.noise_std * noise
+    ranges[drop] = np.inf
+    with np.errstate(invalid="ignore"):
+        ranges[(ranges < lidar.range_min) | (ranges > lidar.range_max)] = np.inf
+    return angles, ranges
+
+
+def visible(
+    observer: np.ndarray,
+    targets: np.ndarray,
+    target_radii: np.ndarray,
+    segments: np.ndarray | None,
+    discs: np.ndarray | None = None,
+) -> np.ndarray:
+    """Whether each target is in line of sight of ``observer``, blocked by static shapes only.
+
+    A target counts as visible when the sight line to any of three points on it is clear: its
+    centre and the two rim points perpendicular to the line of sight (its left and right edges as
+    seen from the observer), so a participant half out from behind a corner is seen. Other
+    participants never block. Field of view and range are the caller's business.
+
+    Args:
+        observer: (2,) [m] eye position, world frame.
+        targets: (N, 2) [m] target centres.
+        target_radii: (N,) [m] target radii.
+        segments: (S, 2, 2) [m] walls and polygon edges; a sight line touching one is blocked.
+            Sight lines collinear with a segment pass.
+        discs: (D, 3) [m] static disc props; blocked when the sight line comes within the
+            radius of the centre (a disc containing the observer blocks everything).
+
+    Returns:
+        (N,) bool.
+    """
+    o = np.asarray(observer, dtype=np.float64).reshape(2)
+    q = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    r = np.asarray(target_radii, dtype=np.float64).reshape(-1)
+    n = q.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=bool)
+    los = q - o
+    dist = np.linalg.norm(los, axis=1)
+    perp = np.stack([-los[:, 1], los[:, 0]], axis=1) / np.maximum(dist, 1e-12)[:, None]
+    ends = np.stack([q, q + r[:, None] * perp, q - r[:, None] * perp], axis=1)  # (N, 3, 2)
+    v = ends - o  # (N, 3, 2) sight vectors
+    clear = np.ones((n, 3), dtype=bool)
+
+    sg = _as_segments(segments)
+    if len(sg):
+        p, e = sg[:, 0], sg[:, 1] - sg[:, 0]  # (S, 2)
+        w = p - o
+        vx, vy = v[..., 0, None], v[..., 1, None]  # (N, 3, 1)
+        denom = vx * e[:, 1] - vy * e[:, 0]  # (N, 3, S) v x e
+        ok = np.abs(denom) > _PARALLEL_EPS
+        safe = np.where(ok, denom, 1.0)
+        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / safe  # along the sight line
+        u = (w[:, 0] * vy - w[:, 1] * vx) / safe  # along the segment
+        blocked = ok & (t >= 0.0) & (t <= 1.0) & (u >= 0.0) & (u <= 1.0)
+        clear &= ~blocked.any(axis=-1)
+
+    dc = _as_discs(discs)
+    if len(dc):
+        cmo = dc[:, :2] - o  # (D, 2)
+        vv = np.maximum(np.sum(v * v, axis=-1), 1e-300)[..., None]  # (N, 3, 1)
+        s = np.clip((v[..., 0, None] * cmo[:, 0] + v[..., 1, None] * cmo[:, 1]) / vv, 0.0, 1.0)
+        dx = o[0] + s * v[..., 0, None] - dc[:, 0]
+        dy = o[1] + s * v[..., 1, None] - dc[:, 1]
+        clear &= ~(dx * dx + dy * dy < dc[:, 2] ** 2).any(axis=-1)
+
+    return clear.any(axis=1)

@@ -1,0 +1,115 @@
+"""Suite summaries over per-episode metric dicts (EVALUATION.md "Suite summaries"; docs/metrics.md).
+
+One method, one list of episodes: counts and rates, means with their counts, rates per 100
+episodes, the 5th percentile of the minimum clearance, filter and fallback totals. Paired
+comparisons between methods live elsewhere.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+OUTCOME_KEYS: tuple[str, ...] = ("success", "collision", "timeout")
+# per-episode values averaged over the episodes where they are not None
+CONTINUOUS_KEYS: tuple[str, ...] = (
+    "time_to_goal_s", "path_efficiency", "min_clearance_m", "min_static_clearance_m",
+    "blockage_s", "induced_deviation_m", "travelled_m", "duration_s",
+    "pred_min_ade_m", "pred_min_fde_m", "pred_mean_ade_m", "pred_mean_fde_m",
+)
+# per-episode counts summed over the suite
+TOTAL_KEYS: tuple[str, ...] = (
+    "near_misses", "hard_brakes", "filter_interventions", "filter_infeasible", "filter_brakes",
+    "fallbacks_total", "induced_deviation_count", "steps",
+)
+PER_100_KEYS: tuple[str, ...] = ("near_misses", "hard_brakes")
+
+
+def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Summarise one method's episodes.
+
+    Args:
+        episodes: per-episode dicts from ``metrics.episode_metrics`` (a missing key counts as None).
+    Returns:
+        A flat, JSON-serialisable dict (keys in docs/metrics.md): ``n_episodes``; for each outcome
+        ``<k>_count``, ``<k>_rate`` [%] and ``<k>_rate_upper95`` [%] (``min(100, 300 / N)`` when
+        the count is 0, else None); ``robot_at_fault_count``; for each continuous metric
+        ``<k>_mean``, ``<k>_std`` (sample, ddof = 1; None below 2 values) and ``<k>_n``;
+        ``<k>_total`` for counts and ``near_misses_per_100``, ``hard_brakes_per_100``;
+        ``p5_min_clearance_m`` and ``p5_min_clearance_n``; ``fallbacks`` (kind -> total).
+        Rates and means are None when there is nothing to average.
+    """
+    n = len(episodes)
+    out: dict[str, Any] = {"n_episodes": n}
+    for key in OUTCOME_KEYS:
+        count = sum(1 for e in episodes if e.get(key) is True)
+        out[f"{key}_count"] = count
+        out[f"{key}_rate"] = 100.0 * count / n if n else None
+        out[f"{key}_rate_upper95"] = min(100.0, 300.0 / n) if n and count == 0 else None
+    out["robot_at_fault_count"] = sum(1 for e in episodes if e.get("robot_at_fault") is True)
+    for key in CONTINUOUS_KEYS:
+        values = _values(episodes, key)
+        out[f"{key}_mean"] = float(np.mean(values)) if values.size else None
+        out[f"{key}_std"] = float(np.std(values, ddof=1)) if values.size >= 2 else None
+        out[f"{key}_n"] = int(values.size)
+    for key in TOTAL_KEYS:
+        out[f"{key}_total"] = int(sum(int(e.get(key) or 0) for e in episodes))
+    for key in PER_100_KEYS:
+        out[f"{key}_per_100"] = 100.0 * out[f"{key}_total"] / n if n else None
+    clear = _values(episodes, "min_clearance_m")
+    out["p5_min_clearance_m"] = float(np.percentile(clear, 5)) if clear.size else None
+    out["p5_min_clearance_n"] = int(clear.size)
+    fallbacks: dict[str, int] = {}
+    for e in episodes:
+        for kind, count in (e.get("fallbacks") or {}).items():
+            fallbacks[str(kind)] = fallbacks.get(str(kind), 0) + int(count)
+    out["fallbacks"] = dict(sorted(fallbacks.items()))
+    return out
+
+
+def format_summary_table(summary: dict[str, Any]) -> str:
+    """A plain two-column text table of ``summarize``'s output, for the terminal."""
+    n = summary.get("n_episodes", 0)
+    rows: list[tuple[str, str]] = [("episodes", str(n))]
+    for key in OUTCOME_KEYS:
+        count, rate = summary.get(f"{key}_count", 0), summary.get(f"{key}_rate")
+        text = "n/a" if rate is None else f"{rate:.1f} % ({count}/{n})"
+        upper = summary.get(f"{key}_rate_upper95")
+        if upper is not None:
+            text += f", none in {n}: 95 % upper bound {upper:.1f} %"
+        rows.append((f"{key} rate", text))
+    rows.append(("robot-at-fault collisions", str(summary.get("robot_at_fault_count", 0))))
+    for key in CONTINUOUS_KEYS:
+        mean, std, count = summary.get(f"{key}_mean"), summary.get(f"{key}_std"), summary.get(f"{key}_n", 0)
+        if mean is None:
+            text = "n/a"
+        else:
+            text = f"{_num(mean)} +/- {_num(std)} (n={count})" if std is not None else f"{_num(mean)} (n={count})"
+        rows.append((key, text))
+    rows.append(("p5_min_clearance_m", _num(summary.get("p5_min_clearance_m"))))
+    for key in PER_100_KEYS:
+        rows.append((f"{key} per 100 episodes", f"{_num(summary.get(f'{key}_per_100'))} "
+                     f"(total {summary.get(f'{key}_total', 0)})"))
+    for key in ("filter_interventions", "filter_infeasible", "filter_brakes", "fallbacks_total"):
+        rows.append((f"{key} (total)", str(summary.get(f"{key}_total", 0))))
+    fallbacks = summary.get("fallbacks") or {}
+    if fallbacks:
+        rows.append(("fallbacks by kind", ", ".join(f"{k}: {v}" for k, v in fallbacks.items())))
+    width = max(len(label) for label, _ in rows)
+    lines = [f"{'metric'.ljust(width)}  value", f"{'-' * width}  {'-' * 5}"]
+    lines += [f"{label.ljust(width)}  {value}" for label, value in rows]
+    return "\n".join(lines)
+
+
+def _values(episodes: list[dict[str, Any]], key: str) -> np.ndarray:
+    vals = [e.get(key) for e in episodes]
+    x = np.array([float(v) for v in vals if v is not None and not isinstance(v, bool)], dtype=np.float64)
+    return x[np.isfinite(x)]
+
+
+def _num(x: float | None) -> str:
+    if x is None or not math.isfinite(x):
+        return "n/a"
+    return f"{x:.3f}"

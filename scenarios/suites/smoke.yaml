@@ -1,0 +1,6 @@
+# CI smoke suite: one family, 2 episodes.
+name: smoke
+seeds: [0]
+episodes: 2
+families:
+  - scenario: ../plaza_crossing.yaml
