@@ -217,8 +217,7 @@ class ClosedLoop:
                 count("actuator_non_finite", t)
             rec["clear"].append(facts["min_clearance"])
             rec["sclear"].append(facts["min_static_clearance"])
-            rec["nominal"].append(np.array([*obs.frame.vectors_to_world(np.array([nominal.vx, nominal.vy]))
-                                            if nominal.is_finite() else [np.nan, np.nan], nominal.yaw_rate]))
+            rec["nominal"].append(self._world_command(obs, nominal))
             rec["executed"].append(facts["executed"])
             rec["status"].append(result.status)
             rec["slack"].append(float(result.slack))
@@ -277,6 +276,12 @@ class ClosedLoop:
             latencies={k: np.array(v) for k, v in lat.items()},
             planned_trajectories=rec["plans"],
         )
+
+    @staticmethod
+    def _world_command(obs: Observation, command: Command) -> np.ndarray:
+        """(3,) a planning-frame command as world-frame (vx, vy, yaw rate); NaN stays NaN."""
+        v = obs.frame.vectors_to_world(np.array([command.vx, command.vy]))
+        return np.array([v[0], v[1], command.yaw_rate])
 
     # ------------------------------------------------------------------ stages with fallbacks
     def _track(self, obs: Observation, previous: Tracks | None, count=None) -> Tracks:

@@ -260,21 +260,29 @@ def _induced_deviation(h: EpisodeHistory, clear: np.ndarray, th: Metrics) -> tup
             continue
         p = twin_pos[:, i]
         both = act[:-1] & act[1:]
-        a = np.concatenate([p[:-1][both], p[act]])  # segments, plus every point (isolated ones)
-        b = np.concatenate([p[1:][both], p[act]])
-        d = _point_segment_distance(real[:, None, :], a[None], b[None]).min(axis=1)
-        devs.append(float(d.max()))
+        lone = act & ~np.concatenate([[False], both]) & ~np.concatenate([both, [False]])
+        a = np.concatenate([p[:-1][both], p[lone]])  # segments, plus isolated points
+        b = np.concatenate([p[1:][both], p[lone]])
+        devs.append(float(_distance_to_segments(real, a, b).max()))
     if not devs:
         return None, 0
     return float(np.mean(devs)), len(devs)
 
 
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    den = np.sum(ab * ab, axis=-1)
-    t = np.sum((p - a) * ab, axis=-1) / np.where(den > 0, den, 1.0)
-    t = np.clip(np.where(den > 0, t, 0.0), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
+def _distance_to_segments(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(P,) distance from each point ``p`` (P, 2) to the nearest of the segments ``a``-``b`` (S, 2)."""
+    out = np.empty(len(p))
+    abx, aby = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    den = abx * abx + aby * aby
+    inv = np.where(den > 0, 1.0 / np.where(den > 0, den, 1.0), 0.0)
+    for lo in range(0, len(p), 512):  # x and y apart: reductions over a length-2 axis are slow
+        dx = p[lo : lo + 512, 0, None] - a[None, :, 0]
+        dy = p[lo : lo + 512, 1, None] - a[None, :, 1]
+        t = np.clip((dx * abx + dy * aby) * inv, 0.0, 1.0)
+        dx -= t * abx
+        dy -= t * aby
+        out[lo : lo + 512] = np.sqrt(np.min(dx * dx + dy * dy, axis=1))
+    return out
 
 
 def _hard_brakes(h: EpisodeHistory, th: Metrics) -> int:
@@ -339,18 +347,27 @@ def _prediction_errors(h: EpisodeHistory) -> dict[str, float | None]:
             w = np.full(m, 1.0 / m)
         w = w / w.sum()
         rows = np.arange(s + 1, s + 1 + k)
-        for j, pid in enumerate(np.asarray(rec.ids).reshape(-1)):
-            pid = int(pid)
-            if not 0 <= pid < n_part or not np.all(active[rows, pid]):
-                continue
-            pred = traj[:, j]  # (M, K, 2)
-            if not np.all(np.isfinite(pred)):
-                continue
-            truth = pos[rows, pid]  # (K, 2)
-            err = np.linalg.norm(pred - truth[None], axis=2)  # (M, K)
-            mean_err = np.linalg.norm(np.tensordot(w, pred, axes=1) - truth, axis=1)  # (K,)
-            sums += (err.mean(axis=1).min(), err[:, -1].min(), mean_err.mean(), mean_err[-1])
-            scored += 1
+        ids = np.asarray(rec.ids).reshape(-1).astype(np.int64)
+        if ids.shape[0] != traj.shape[1]:
+            continue
+        in_range = (ids >= 0) & (ids < n_part)
+        ok = in_range.copy()
+        ok[in_range] = np.all(active[rows][:, ids[in_range]], axis=0)
+        ok &= np.all(np.isfinite(traj), axis=(0, 2, 3))
+        if not ok.any():
+            continue
+        pred = traj[:, ok]  # (M, n, K, 2)
+        truth = pos[rows][:, ids[ok]].transpose(1, 0, 2)  # (n, K, 2)
+        err = np.sqrt(np.sum((pred - truth[None]) ** 2, axis=3))  # (M, n, K)
+        mean_pred = np.tensordot(w, pred, axes=1)  # (n, K, 2)
+        mean_err = np.sqrt(np.sum((mean_pred - truth) ** 2, axis=2))  # (n, K)
+        sums += (
+            err.mean(axis=2).min(axis=0).sum(),
+            err[:, :, -1].min(axis=0).sum(),
+            mean_err.mean(axis=1).sum(),
+            mean_err[:, -1].sum(),
+        )
+        scored += int(ok.sum())
     if scored == 0:
         return dict.fromkeys(keys)
     return {key: float(v / scored) for key, v in zip(keys, sums)}

@@ -200,7 +200,8 @@ def plot_episode(
     if hit is not None:
         handles.append(Line2D([], [], marker="X", color=ROBOT_COLOUR, markeredgecolor="black", linestyle="none",
                               markersize=12, label=f"collision ({history.collision_with or '?'})"))
-    ax_map.legend(handles=handles, loc="upper left", fontsize=9, framealpha=0.85)
+    # below the map, outside it, so it never hides geometry
+    fig.legend(handles=handles, loc="outside lower left", ncol=len(handles), fontsize=10, frameon=False)
 
     # --- clearance and speed over time
     t_cyc = times[: history.steps]

@@ -37,7 +37,8 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         ``<k>_count``, ``<k>_rate`` [%] and ``<k>_rate_upper95`` [%] (``min(100, 300 / N)`` when
         the count is 0, else None); ``robot_at_fault_count``; for each continuous metric
         ``<k>_mean``, ``<k>_std`` (sample, ddof = 1; None below 2 values) and ``<k>_n``;
-        ``<k>_total`` for counts and ``near_misses_per_100``, ``hard_brakes_per_100``;
+        ``<k>_total`` for counts (``fallbacks_total`` keeps its name), ``near_misses_per_100``
+        and ``hard_brakes_per_100``;
         ``p5_min_clearance_m`` and ``p5_min_clearance_n``; ``fallbacks`` (kind -> total).
         Rates and means are None when there is nothing to average.
     """
@@ -55,7 +56,7 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         out[f"{key}_std"] = float(np.std(values, ddof=1)) if values.size >= 2 else None
         out[f"{key}_n"] = int(values.size)
     for key in TOTAL_KEYS:
-        out[f"{key}_total"] = int(sum(int(e.get(key) or 0) for e in episodes))
+        out[_total_key(key)] = int(sum(int(e.get(key) or 0) for e in episodes))
     for key in PER_100_KEYS:
         out[f"{key}_per_100"] = 100.0 * out[f"{key}_total"] / n if n else None
     clear = _values(episodes, "min_clearance_m")
@@ -93,7 +94,7 @@ def format_summary_table(summary: dict[str, Any]) -> str:
         rows.append((f"{key} per 100 episodes", f"{_num(summary.get(f'{key}_per_100'))} "
                      f"(total {summary.get(f'{key}_total', 0)})"))
     for key in ("filter_interventions", "filter_infeasible", "filter_brakes", "fallbacks_total"):
-        rows.append((f"{key} (total)", str(summary.get(f"{key}_total", 0))))
+        rows.append((f"{_total_key(key)}", str(summary.get(_total_key(key), 0))))
     fallbacks = summary.get("fallbacks") or {}
     if fallbacks:
         rows.append(("fallbacks by kind", ", ".join(f"{k}: {v}" for k, v in fallbacks.items())))
@@ -101,6 +102,11 @@ def format_summary_table(summary: dict[str, Any]) -> str:
     lines = [f"{'metric'.ljust(width)}  value", f"{'-' * width}  {'-' * 5}"]
     lines += [f"{label.ljust(width)}  {value}" for label, value in rows]
     return "\n".join(lines)
+
+
+def _total_key(key: str) -> str:
+    """Summary key of a summed count: ``<k>_total`` (``fallbacks_total`` stays as it is)."""
+    return key if key.endswith("_total") else f"{key}_total"
 
 
 def _values(episodes: list[dict[str, Any]], key: str) -> np.ndarray:

@@ -37,6 +37,9 @@ Pattern parameters (drawn uniformly in these ranges; speeds from the band):
 | random_walk | legs of constant velocity, turn at each knot | leg 1 - 4 s, turn -90 - 90 deg |
 | stop_and_go | straight, moving and stopped phases | moving 2 - 6 s, stopped 0.5 - 3 s |
 | group_motion | 2 - 3 obstacles abreast, one linear or curved motion, fixed world-frame offsets | gap 0.1 - 0.4 m edge to edge |
+
+Patterns are drawn uniformly per slot; since a group fills 2 - 3 slots, with all 11 patterns
+about a fifth of the obstacles move in groups.
 """
 
 from __future__ import annotations
@@ -107,6 +110,8 @@ class ArcMotion:
         return self.speed
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.turn_rate == 0.0:  # only with a zero speed band
+            return LinearMotion(self.start, self.speed * _unit(self.heading)).evaluate(t)
         th = self.heading + self.turn_rate * t
         k = self.speed / self.turn_rate
         p = self.start + k * np.stack(
@@ -426,7 +431,7 @@ def _single(
         turn = _u(ps, CURVED_TURN_RADIUS) * (1.0 if ps.random() < 0.5 else -1.0)
         p0, _ = placed()
         return ArcMotion(p0, heading, speed, speed / turn)
-    if pattern == "circular":
+    if pattern == "circular":  # the circle is fitted inside the region where it can be
         direction = 1.0 if ps.random() < 0.5 else -1.0
         fit = 0.5 * float(np.min(hi - lo))
         big = _u(ps, CIRCLE_RADIUS)

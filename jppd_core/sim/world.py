@@ -49,6 +49,7 @@ ROBOT_MASS = 60.0
 PROXIMITY_AWARENESS_M = 0.5  # people notice someone this close (edge to edge) outside their view
 GOAL_REACHED_M = 0.3
 ROBOT_RESPONSIBILITY = 0.5  # participants expect the robot to do its half, as with each other
+STANDING_SPEED = 0.1  # [m/s] below this the robot is seen as standing
 
 
 def _count_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, data: dict) -> None:
@@ -359,23 +360,29 @@ class World:
         pref = np.concatenate([np.zeros((1, 2)), self._preferred_velocities(pos, perceives)])
         reactive = np.concatenate([[False], sp.reactive])
         responsibility = np.where(reactive[None, :] & perceives.T, 0.5, 1.0)
-        responsibility[:, 0] = ROBOT_RESPONSIBILITY
+        # People expect a moving robot to do its half, as they do of each other; a robot that
+        # stands still will not, so they go round it on their own.
+        robot_moving = float(np.linalg.norm(vel[0])) >= STANDING_SPEED
+        responsibility[:, 0] = ROBOT_RESPONSIBILITY if robot_moving else 1.0
         for i in np.flatnonzero(sp.yield_distance > 0):
             responsibility[i + 1, 0] = 1.0  # yielding participants take the whole avoidance
         max_speeds = np.concatenate([[0.0], sp.max_speeds])
         act = np.concatenate([[False], self.active & sp.reactive & ~self.left])
         orca_rows = act & np.array([False] + [m == "orca" for m in sp.motion_models])
         sf_rows = act & np.array([False] + [m == "social_force" for m in sp.motion_models])
+        # Everyone present is a potential neighbour; the robot row is always in the set (the
+        # twin hides it through ``perceives`` alone) so the twin takes the same arithmetic path.
+        present = np.concatenate([[True], self.active & ~self.left])
         new = vel.copy()
         pc = self.scenario.participants
         if orca_rows.any():
             v = orca_velocities(pos, vel, radii, pref, max_speeds, perceives, responsibility,
                                 pc.time_horizon_s, self.dt, segments=self._segments,
-                                max_neighbours=pc.max_neighbours, active=orca_rows)
+                                max_neighbours=pc.max_neighbours, active=present)
             new[orca_rows] = v[orca_rows]
         if sf_rows.any():
             v = social_force_velocities(pos, vel, radii, pref, max_speeds, perceives, self.dt,
-                                        segments=self._segments, active=sf_rows)
+                                        segments=self._segments, active=present)
             new[sf_rows] = v[sf_rows]
         self.decided_velocities = new[1:]
         self.decided_velocities[~self.active] = 0.0

@@ -22,7 +22,7 @@ from jppd_core.types import Forecast, Observation, Tracks
 class ConstantVelocityParams(BaseModel):
     """``constant_velocity`` has no parameters."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class ConstantVelocityPredictor(Predictor):

@@ -37,7 +37,7 @@ from jppd_core.types import Observation, Tracks
 class GroundTruthParams(BaseModel):
     """Parameters of ``ground_truth`` (see the module table)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     position_std: float = Field(0.01, ge=0, allow_inf_nan=False)  # [m]
     velocity_std: float = Field(0.05, ge=0, allow_inf_nan=False)  # [m/s]

@@ -19,7 +19,7 @@ from jppd_core.interfaces import ComponentContext, Guidance
 class NoGuidanceParams(BaseModel):
     """``none`` has no parameters."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class NoGuidance(Guidance):

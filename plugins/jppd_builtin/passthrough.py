@@ -23,7 +23,7 @@ from jppd_core.types import Command, FilterResult
 class PassthroughParams(BaseModel):
     """``passthrough`` has no parameters."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
 
 class PassthroughFilter(SafetyFilter):

@@ -29,7 +29,7 @@ from jppd_core.types import Forecast, Observation, Plan, Tracks
 class StraightParams(BaseModel):
     """Parameters of ``straight`` (see the module table)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
 
     speed: float | None = Field(None, gt=0, allow_inf_nan=False)  # [m/s]
     decel: float | None = Field(None, gt=0, allow_inf_nan=False)  # [m/s^2]

@@ -1,0 +1,214 @@
+"""Social force reactive motion for simulated participants, vectorised over agents.
+
+Model: the social force model of Helbing & Molnar, "Social force model for pedestrian dynamics",
+Phys. Rev. E 51, 4282 (1995) (driving term, exponential wall potential, their agent parameters),
+with the elliptical interaction of *specification II* of Johansson, Helbing & Shukla,
+"Specification of the social force pedestrian model by evolutionary adjustment to video tracking
+data", Adv. Complex Syst. 10, 271 (2007): the ellipse around j stretches along the *relative*
+velocity, so an approach is anticipated whoever moves (HM1995's specification I uses j's own
+velocity and lets a fast walker run into a standing person). The anisotropy is the continuous
+field-of-view weight ``lambda + (1 - lambda) (1 + cos phi) / 2`` of Helbing et al. (2000) as used
+by Johansson et al. (2007). Per agent i, in [m/s^2]:
+
+    a_i = (v0_i - v_i) / tau                                       driving term (v0 = preferred)
+        + sum_j w_ij * (V0 / sigma) exp(-b_ij / sigma) grad b_ij   other agents
+        + sum_s (U0 / R) exp(-c_is / R) n_is                       walls and prop edges
+
+- ``2 b_ij = sqrt((|g| + |g - y|)^2 - |y|^2)`` with ``y = (v_j - v_i) * step_time``. The published
+  models treat people as points; to respect the radii, ``g`` is the *gap* vector, the centre
+  offset ``x_i - x_j`` shortened by ``r_i + r_j``, so for equal velocities ``b`` is the edge-to-edge
+  clearance and the push at contact is ``V0 / sigma``. ``grad b`` is taken with respect to ``g``.
+- ``phi_ij`` is the angle between i's desired direction and the direction to j: someone straight
+  behind weighs ``lambda`` (HM1995's c = 0.5).
+- ``c_is`` is the clearance from i's disc to segment s, ``n_is`` the unit vector from the segment's
+  closest point to i.
+
+Integration: one explicit Euler step of length ``dt``, then the speed is clipped to the limit.
+Beyond ``cutoff`` (centre distance for agents, distance to the segment for walls), or where
+``perceives`` / ``segment_visible`` is False, a term is exactly 0.0 (selected, never
+multiplied), so an unperceived agent and one far away give bit-identical results; row sums run
+over (N, N) arrays whose shape does not depend on who is perceived.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Below this a direction is undefined (coincident points, the ridge of an ellipse).
+_TINY = 1e-9
+
+
+@dataclass(frozen=True)
+class SocialForceParams:
+    """Social force parameters (see the module docstring for the equations)."""
+
+    relaxation_time: float = 0.5  # tau [s] to reach the preferred velocity (HM1995)
+    agent_strength: float = 2.1  # V0 [m^2/s^2] (HM1995); the push at contact is V0 / sigma = 7 m/s^2
+    agent_range: float = 0.3  # sigma [m] (HM1995)
+    step_time: float = 2.0  # [s] Delta t stretching the ellipse along the relative velocity (HM1995)
+    anisotropy: float = 0.5  # lambda in [0, 1]: weight of an agent straight behind (HM1995's c)
+    # U0 [m^2/s^2] and R [m] of the wall potential. HM1995's 10 and 0.2 are for point walkers;
+    # on the clearance of a disc they hold everyone >= 0.5 m off walls, which leaves no room to
+    # pass in a 1.8 m corridor. 2 and 0.1 let two walkers pass there and still stop a 1.8 m/s
+    # walker heading straight at a wall about 0.1 m short of it (benchmarks/README.md).
+    wall_strength: float = 2.0
+    wall_range: float = 0.1
+    cutoff: float = 4.0  # [m] hard range of every interaction
+    # Cap of |grad b| [-], unbounded at the tip of the ellipse (a cusp of the potential), where a
+    # single Euler step would otherwise see an arbitrarily large push.
+    max_gradient: float = 3.0
+
+
+def social_force_velocities(
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    pref_velocities: np.ndarray,
+    max_speeds: np.ndarray,
+    perceives: np.ndarray,
+    dt: float,
+    segments: np.ndarray | None = None,
+    segment_visible: np.ndarray | None = None,
+    params: SocialForceParams = SocialForceParams(),
+    active: np.ndarray | None = None,
+) -> np.ndarray:
+    """New social-force velocities of N agents after one decision period.
+
+    Args:
+        positions: (N, 2) [m] agent centres.
+        velocities: (N, 2) [m/s] current velocities.
+        radii: (N,) [m].
+        pref_velocities: (N, 2) [m/s] preferred velocities (desired direction times desired speed).
+        max_speeds: (N,) [m/s] speed limits (>= 0).
+        perceives: (N, N) bool, ``perceives[i, j]``: agent i reacts to agent j (diagonal ignored).
+        dt: [s] decision period, the Euler step.
+        segments: (S, 2, 2) [m] static wall and prop edges, or None.
+        segment_visible: (N, S) bool, segments agent i takes into account; None: all.
+        params: model parameters.
+        active: (N,) bool rows to compute; inactive rows keep their velocity and exert no force.
+            None: all active.
+
+    Returns:
+        (N, 2) [m/s] new velocities, ``|v_i| <= max_speeds[i]`` for active rows.
+    """
+    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
+    n = pos.shape[0]
+    rad = np.asarray(radii, dtype=np.float64).reshape(n)
+    pref = np.asarray(pref_velocities, dtype=np.float64).reshape(n, 2)
+    vmax = np.asarray(max_speeds, dtype=np.float64).reshape(n)
+    act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool).reshape(n)
+    out = vel.copy()
+    if n == 0 or not act.any():
+        return out
+
+    rows = np.flatnonzero(act)
+    pos_a, vel_a, rad_a, pref_a, vmax_a = pos[rows], vel[rows], rad[rows], pref[rows], vmax[rows]
+    perc_a = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows, rows)]
+
+    ax = (pref_a[:, 0] - vel_a[:, 0]) / params.relaxation_time
+    ay = (pref_a[:, 1] - vel_a[:, 1]) / params.relaxation_time
+    fx, fy = _agent_forces(pos_a, vel_a, rad_a, pref_a, perc_a, params)
+    ax, ay = ax + fx, ay + fy
+    if segments is not None and len(segments):
+        seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+        vis = (
+            np.ones((rows.size, seg.shape[0]), dtype=bool)
+            if segment_visible is None
+            else np.asarray(segment_visible, dtype=bool).reshape(n, -1)[rows]
+        )
+        wx, wy = _wall_forces(pos_a, rad_a, seg, vis, params)
+        ax, ay = ax + wx, ay + wy
+
+    vx = vel_a[:, 0] + dt * ax
+    vy = vel_a[:, 1] + dt * ay
+    vx, vy = _clip_speed(vx, vy, vmax_a)
+    out[rows, 0] = vx
+    out[rows, 1] = vy
+    return out
+
+
+def _agent_forces(pos, vel, rad, pref, perceives, p: SocialForceParams):
+    """Sum over perceived neighbours of the weighted elliptical repulsion; (M,), (M,) [m/s^2]."""
+    m = pos.shape[0]
+    rx = pos[:, None, 0] - pos[None, :, 0]  # from j to i
+    ry = pos[:, None, 1] - pos[None, :, 1]
+    dist = np.sqrt(rx * rx + ry * ry)
+    use = perceives & (dist < p.cutoff)
+    np.fill_diagonal(use, False)
+    if not use.any():
+        return np.zeros(m), np.zeros(m)
+    # Masked pairs get stand-in geometry (1 m apart, at rest) so nothing below turns NaN.
+    has_dir = dist > _TINY
+    d_safe = np.where(has_dir, dist, 1.0)
+    # Exactly coincident agents split along x by index, each the opposite way.
+    idx = np.arange(m)
+    ex = np.where(use, np.where(has_dir, rx / d_safe, np.where(idx[:, None] < idx[None, :], -1.0, 1.0)), 1.0)
+    ey = np.where(use & has_dir, ry / d_safe, 0.0)
+    gap = np.where(use, np.maximum(dist - (rad[:, None] + rad[None, :]), 0.0), 1.0)
+    gx, gy = gap * ex, gap * ey
+    yx = np.where(use, (vel[None, :, 0] - vel[:, None, 0]) * p.step_time, 0.0)
+    yy = np.where(use, (vel[None, :, 1] - vel[:, None, 1]) * p.step_time, 0.0)
+
+    hx, hy = gx - yx, gy - yy
+    h = np.sqrt(hx * hx + hy * hy)
+    s = gap + h
+    b = 0.5 * np.sqrt(np.maximum(s * s - (yx * yx + yy * yy), 0.0))
+    # grad_g b = s / (4 b) (g/|g| + h/|h|); where that is 0/0 (touching, on the ridge of the
+    # ellipse, at the tip of j's step) push straight apart.
+    regular = (b > _TINY) & (h > _TINY) & (gap > _TINY)
+    h_safe = np.where(regular, h, 1.0)
+    b_safe = np.where(regular, b, 1.0)
+    k = s / (4.0 * b_safe)
+    grad_x = np.where(regular, k * (ex + hx / h_safe), ex)
+    grad_y = np.where(regular, k * (ey + hy / h_safe), ey)
+    g_norm = np.sqrt(grad_x * grad_x + grad_y * grad_y)
+    over = g_norm > p.max_gradient
+    cap = np.where(over, p.max_gradient / np.where(over, g_norm, 1.0), 1.0)
+    grad_x, grad_y = grad_x * cap, grad_y * cap
+
+    # Anisotropy: cos of the angle between i's desired direction and the direction to j (-e).
+    sp = np.sqrt(pref[:, 0] * pref[:, 0] + pref[:, 1] * pref[:, 1])
+    moving = sp > _TINY
+    sp_safe = np.where(moving, sp, 1.0)
+    cos_phi = -(ex * (pref[:, 0] / sp_safe)[:, None] + ey * (pref[:, 1] / sp_safe)[:, None])
+    lam = p.anisotropy
+    weight = np.where(moving[:, None], lam + (1.0 - lam) * (1.0 + cos_phi) * 0.5, 1.0)
+
+    mag = weight * (p.agent_strength / p.agent_range) * np.exp(-b / p.agent_range)
+    fx = np.where(use, mag * grad_x, 0.0)
+    fy = np.where(use, mag * grad_y, 0.0)
+    return fx.sum(axis=1), fy.sum(axis=1)
+
+
+def _wall_forces(pos, rad, seg, vis, p: SocialForceParams):
+    """Sum over visible segments within the cutoff of the exponential wall push; (M,), (M,)."""
+    ax, ay = seg[:, 0, 0], seg[:, 0, 1]
+    abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
+    ab_sq = abx * abx + aby * aby
+    ab_safe = np.where(ab_sq > 0.0, ab_sq, 1.0)
+    t = ((pos[:, None, 0] - ax) * abx + (pos[:, None, 1] - ay) * aby) / ab_safe
+    t = np.clip(np.where(ab_sq > 0.0, t, 0.0), 0.0, 1.0)
+    nx = pos[:, None, 0] - (ax + t * abx)  # from the closest point to the agent
+    ny = pos[:, None, 1] - (ay + t * aby)
+    d = np.sqrt(nx * nx + ny * ny)
+    # An agent centred exactly on a segment has no side to be pushed to.
+    use = vis & (d < p.cutoff) & (d > _TINY)
+    d_safe = np.where(use, d, 1.0)
+    mag = (p.wall_strength / p.wall_range) * np.exp(-np.where(use, d - rad[:, None], 1.0) / p.wall_range)
+    fx = np.where(use, mag * (nx / d_safe), 0.0)
+    fy = np.where(use, mag * (ny / d_safe), 0.0)
+    return fx.sum(axis=1), fy.sum(axis=1)
+
+
+def _clip_speed(vx: np.ndarray, vy: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Scale rows faster than ``vmax`` back onto the limit, never one ulp above it."""
+    sp = np.sqrt(vx * vx + vy * vy)
+    over = sp > vmax
+    scale = np.where(over, vmax / np.where(over, sp, 1.0), 1.0)
+    vx2, vy2 = vx * scale, vy * scale
+    still = np.sqrt(vx2 * vx2 + vy2 * vy2) > vmax
+    scale = np.where(still, scale * (1.0 - 4.0 * np.finfo(np.float64).eps), scale)
+    return vx * scale, vy * scale

@@ -1,0 +1,197 @@
+"""The simulator: determinism, snapshot/restore, collisions at physics resolution, reactivity."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jppd_core.config import Scenario
+from jppd_core.loop import simulate_participants
+from jppd_core.sim.world import World
+
+
+def head_on_scenario(inattentive: float, model: str) -> Scenario:
+    """A pedestrian walking straight at a robot that stands still in an open 14 m x 4 m hall."""
+    return Scenario.model_validate({
+        "name": "head_on", "family": "test",
+        "world": {"size": [14, 4]},
+        "robot": {"start": {"fixed": [7.0, 2.0]}, "goal": {"fixed": [12.5, 2.0]},
+                  "min_start_goal_distance": 1.0, "keep_clear_radius": 1.0},
+        "participants": {"populations": [{
+            "class": "pedestrian", "count": 1, "speed": [1.2, 1.2], "radius": [0.25, 0.25],
+            "behaviour": "crossing", "motion_model": model, "inattentive_share": inattentive,
+            "start": {"min": [1.0, 1.98], "max": [1.01, 2.02]},
+            "goal": {"min": [13.0, 1.98], "max": [13.01, 2.02]}, "at_goal": "stop"}]},
+        "episode": {"time_limit": 14.0},
+    })
+
+
+def run_parked_robot(scenario: Scenario, seed: int = 0) -> float:
+    """Minimum clearance [m] between the standing robot and anyone over the episode."""
+    world = World(scenario, seed)
+    world.reset()
+    while world.cycle < 0:
+        world.step(np.zeros(2), 0.0)
+    best = np.inf
+    while world.time < scenario.episode.time_limit:
+        facts = world.step(np.zeros(2), 0.0)
+        if facts["min_clearance"].size:
+            best = min(best, float(facts["min_clearance"].min()))
+    return best
+
+
+@pytest.mark.parametrize("model", ["orca", "social_force"])
+def test_reactive_participant_keeps_clear_of_standing_robot(model: str) -> None:
+    assert run_parked_robot(head_on_scenario(0.0, model)) > 0.0
+
+
+@pytest.mark.parametrize("model", ["orca", "social_force"])
+def test_inattentive_participant_walks_into_standing_robot(model: str) -> None:
+    assert run_parked_robot(head_on_scenario(1.0, model)) < 0.0
+
+
+def scripted_scenario(count: int = 6) -> Scenario:
+    return Scenario.model_validate({
+        "name": "rd", "family": "random_dynamic", "world": {"size": [12, 12]},
+        "robot": {"start": {"rect": {"min": [1, 1], "max": [2, 2]}},
+                  "goal": {"rect": {"min": [10, 10], "max": [11, 11]}}},
+        "participants": {"scripted": {"count": count}},
+    })
+
+
+def plaza() -> Scenario:
+    from jppd_core.scenario_loading import load_scenario
+
+    return load_scenario("scenarios/plaza_crossing.yaml")
+
+
+def drive(world: World, steps: int) -> list[np.ndarray]:
+    """Drive toward the goal for ``steps`` cycles; return the participants' positions."""
+    out = []
+    for _ in range(steps):
+        d = world.route.goal - world.robot_position
+        world.step(0.8 * d / max(np.linalg.norm(d), 1e-9), 0.0)
+        out.append(world.participant_positions())
+    return out
+
+
+def test_same_seed_same_episode_bit_for_bit() -> None:
+    sc = plaza()
+    runs = []
+    for _ in range(2):
+        w = World(sc, 11)
+        w.reset()
+        runs.append(np.array(drive(w, 60 + sc.episode.history_steps)))
+        runs.append(w.robot_position)
+    assert np.array_equal(runs[0], runs[2]) and np.array_equal(runs[1], runs[3])
+    w = World(sc, 12)
+    w.reset()
+    assert not np.array_equal(np.array(drive(w, 60 + sc.episode.history_steps)), runs[0])
+
+
+def test_snapshot_restore_replays_identically() -> None:
+    w = World(plaza(), 5)
+    w.reset()
+    drive(w, 20)
+    snap = w.snapshot()
+    first = drive(w, 30)
+    w.restore(snap)
+    second = drive(w, 30)
+    assert np.array_equal(np.array(first), np.array(second))
+    w.restore(snap)  # a snapshot stays valid for another restore
+    assert np.array_equal(np.array(drive(w, 30)), np.array(first))
+
+
+@pytest.mark.parametrize("seed", [0, 7])
+def test_twin_equals_run_with_robot_parked_far_away(seed: int) -> None:
+    sc = plaza()
+    twin = simulate_participants(sc, seed, mode="twin", until=15.0)
+    parked = simulate_participants(sc, seed, mode="robot", robot_parked=True, until=15.0)
+    assert twin.positions.shape == parked.positions.shape
+    assert np.array_equal(twin.positions, parked.positions)
+    assert np.array_equal(twin.active, parked.active)
+
+
+def test_robot_changes_what_participants_do() -> None:
+    """The twin must differ from the robot run somewhere: people react to the robot."""
+    sc = plaza()
+    w = World(sc, 3)
+    w.reset()
+    with_robot = np.array(drive(w, 150 + sc.episode.history_steps))[sc.episode.history_steps:]
+    twin = simulate_participants(sc, 3, mode="twin", until=15.0).positions[1:]
+    assert np.max(np.abs(with_robot - twin)) > 0.05
+
+
+def test_warmup_gives_identical_start_in_robot_run_and_twin() -> None:
+    sc = plaza()
+    w = World(sc, 4)
+    w.reset()
+    while w.cycle < 0:
+        w.step(np.zeros(2), 0.0)
+    twin = simulate_participants(sc, 4, mode="twin", until=0.0)
+    assert np.array_equal(w.participant_positions(), twin.positions[0])
+
+
+def thin_prop_scenario(period: float, substeps: int) -> Scenario:
+    return Scenario.model_validate({
+        "name": "pass", "family": "test",
+        "robot": {"start": {"fixed": [1.0, 2.0]}, "goal": {"fixed": [9.0, 2.0]},
+                  "max_speed": 1.0, "max_accel": 100.0},
+        "world": {"size": [10, 4], "props": [{"shape": "disc", "center": [5.0, 2.0], "radius": 0.02}]},
+        "episode": {"control_period": period, "substeps": substeps, "time_limit": 12.0},
+    })
+
+
+def test_fast_pass_between_samples_is_a_collision() -> None:
+    """At 1 m/s with 1 s periods and one substep, samples straddle a 4 cm post: still caught."""
+    sc = thin_prop_scenario(1.0, 1)
+    w = World(sc, 0)
+    w.reset()
+    while w.cycle < 0:
+        w.step(np.zeros(2), 0.0)
+    positions, hit = [], False
+    for _ in range(8):
+        facts = w.step(np.array([1.0, 0.0]), 0.0)
+        positions.append(w.robot_position[0])
+        hit = hit or facts["min_static_clearance"] < 0
+    # No sample lies within the robot's radius of the post, yet the swept check catches it.
+    sampled = min(abs(x - 5.0) for x in positions) - 0.2 - 0.02
+    assert sampled > 0 or hit
+    assert hit
+
+
+def test_fast_participant_pass_is_caught_by_closest_approach() -> None:
+    from jppd_core.sim.geometry import closest_approach
+
+    # Robot and participant swap sides within one substep: the endpoints are 1.2 m apart.
+    d = closest_approach(np.array([[-0.6, 0.0]]), np.array([[12.0, 0.0]]), 0.1)
+    assert d[0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_scripted_obstacles_follow_their_script() -> None:
+    sc = scripted_scenario(6)
+    w = World(sc, 2)
+    w.reset()
+    drive(w, 30)
+    pos, _ = w.specs.scripted.state(w.time + w.warmup)
+    assert np.allclose(w.participant_positions(), pos, atol=0.02)
+
+
+def test_lidar_excludes_the_robot_itself() -> None:
+    sc = Scenario.model_validate({
+        "name": "empty", "family": "test", "world": {"size": [30, 30]},
+        "robot": {"start": {"fixed": [15.0, 15.0]}, "goal": {"fixed": [25.0, 15.0]}},
+        "sensors": {"lidar": {"noise_std": 0.0, "range_max": 12.0}},
+    })
+    w = World(sc, 0)
+    w.reset()
+    while w.cycle < 0:
+        w.step(np.zeros(2), 0.0)
+    scan = w.observe().scan
+    assert np.all(np.isinf(scan.ranges))  # walls are 15 m away, beyond range; nothing else
+    assert w.robot_shape.filter.categories != 0  # the robot is a real body now
+
+
+def test_step_before_reset_raises() -> None:
+    with pytest.raises(RuntimeError):
+        World(plaza(), 0).step(np.zeros(2), 0.0)
