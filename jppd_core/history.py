@@ -85,6 +85,8 @@ class EpisodeHistory:
     # ``filter_interventions`` counts what the filter changed and not what the actuator clipped;
     # None when not recorded (metrics then fall back to executed_commands on non-"pass" cycles)
     filtered_commands: np.ndarray | None = None  # (T, 3) [m/s, m/s, rad/s]
+    # the planner's trajectory of each cycle in the world frame, for recordings and figures
+    planned_trajectories: list[np.ndarray] = field(default_factory=list)  # (T,) of (K, 2) [m]
 
     @property
     def steps(self) -> int:

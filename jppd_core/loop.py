@@ -161,7 +161,7 @@ class ClosedLoop:
         events: list[dict[str, Any]] = []
         rec: dict[str, list] = {k: [] for k in (
             "times", "rpos", "rvel", "rhead", "ppos", "pvel", "pact", "clear", "sclear",
-            "nominal", "executed", "status", "slack", "plans")}
+            "nominal", "filtered", "executed", "status", "slack", "plans")}
         lat: dict[str, list[float]] = {s: [] for s in STAGES}
         predictions: list[PredictionRecord] = []
         outcome, collision_time, collision_with, at_fault = "timeout", None, None, None
@@ -218,6 +218,7 @@ class ClosedLoop:
             rec["clear"].append(facts["min_clearance"])
             rec["sclear"].append(facts["min_static_clearance"])
             rec["nominal"].append(self._world_command(obs, nominal))
+            rec["filtered"].append(self._world_command(obs, command))
             rec["executed"].append(facts["executed"])
             rec["status"].append(result.status)
             rec["slack"].append(float(result.slack))
@@ -274,6 +275,7 @@ class ClosedLoop:
             robot_at_fault=at_fault, fallbacks=fallbacks, events=events + self.faults.occurrences,
             predictions=predictions,
             latencies={k: np.array(v) for k, v in lat.items()},
+            filtered_commands=np.array(rec["filtered"], dtype=float).reshape(steps, 3),
             planned_trajectories=rec["plans"],
         )
 

@@ -101,8 +101,8 @@ def _names(value: str | Iterable[str] | None) -> list[str] | None:
     return [s.strip() for s in items if s.strip()]
 
 
-def _suggest(word: str, options: Iterable[str]) -> str:
-    close = difflib.get_close_matches(word, list(options), n=3, cutoff=0.6)
+def _suggest(word: str, options: Iterable[str], n: int = 3) -> str:
+    close = difflib.get_close_matches(word, list(options), n=n, cutoff=0.6)
     return f" Did you mean {' or '.join(repr(c) for c in close)}?" if close else ""
 
 
@@ -262,7 +262,7 @@ class Registry:
             ]
             lines = [f"plugin {name!r} implements unknown hook(s): {', '.join(unknown)}."]
             for hook in unknown:
-                hint = _suggest(hook, HOOK_FOR_KIND.values())
+                hint = _suggest(hook, HOOK_FOR_KIND.values(), n=1)
                 if hint:
                     lines.append(f"{hook}:{hint}")
             lines.append(f"Known hooks: {', '.join(HOOK_FOR_KIND.values())} (jppd_core.hookspecs).")

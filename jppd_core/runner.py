@@ -65,7 +65,7 @@ def run_episodes(
         history = loop.run(es)
         record = episode_record(history, scenario, seed, e)
         records.append(record)
-        timings.append({"episode_seed": es, "planner": history.planner, **latency_summary(history)})
+        timings.append({"episode_seed": es, "planner": history.planner, "stages": latency_summary(history)})
         if on_episode is not None:
             on_episode(e, history, record)
         if keep_histories:

@@ -44,7 +44,7 @@ __all__ = [
 ]
 
 MAX_FILE_BYTES = 1 << 20  # refuse larger files before reading them
-MAX_NODES = 100_000  # YAML nodes after expanding aliases (a billion-laughs file has 1e9)
+MAX_NODES = 50_000  # YAML values, also after expanding aliases (a billion-laughs file has 1e9)
 MAX_DEPTH = 64  # nested lists / mappings, after expanding aliases
 MAX_INT_CHARS = 64  # longer integer literals are refused before int() sees them
 MAX_PROBLEMS_SHOWN = 5
@@ -142,7 +142,8 @@ class ScenarioLoader(yaml.SafeLoader):
     than the plain ones, scalars that do not match their explicit tag, integer literals longer
     than ``MAX_INT_CHARS``, nesting deeper than ``MAX_DEPTH``, and documents that expand to more
     than ``MAX_NODES`` nodes (alias bombs) or refer to themselves. Every check runs on the node
-    graph before any Python object is built, so memory stays bounded by the file size.
+    graph before any Python object is built, and composing stops at ``MAX_NODES``, so time and
+    memory stay bounded (about 1 s and 30 MB at worst) whatever the file holds.
 
     Args:
         text: the YAML text.
@@ -154,6 +155,7 @@ class ScenarioLoader(yaml.SafeLoader):
         super().__init__(text)
         self._path: list[Any] = []  # key path of the node being composed
         self._depth = 0
+        self._nodes = 0  # nodes composed so far (aliases not counted; _check_expansion counts them)
         self._seen: dict[int, dict[tuple[str, str], Any]] = {}  # id(mapping) -> key -> mark
         self.lines: dict[tuple[Any, ...], int] = {}  # key path -> 1-based line of its value
 
@@ -170,25 +172,29 @@ class ScenarioLoader(yaml.SafeLoader):
         self._depth += 1
         try:
             event = self.peek_event()
-            where = _path_text(self._path)
             if self._depth > MAX_DEPTH:
-                raise _Problem(where, f"nesting deeper than {MAX_DEPTH} levels ({_mark_text(event.start_mark)})",
+                raise _Problem(_path_text(self._path), f"nesting deeper than {MAX_DEPTH} levels ({_mark_text(event.start_mark)})",
                                f"at most {MAX_DEPTH} levels of nested lists and mappings")
+            if not isinstance(event, AliasEvent):
+                self._nodes += 1
+                if self._nodes > MAX_NODES:
+                    raise _Problem("", f"more than {MAX_NODES:,} values ({_mark_text(event.start_mark)})",
+                                   f"at most {MAX_NODES:,} values in a scenario file")
             if is_key and not isinstance(event, (ScalarEvent, AliasEvent)):
-                raise _Problem(where, f"a list or mapping used as a key ({_mark_text(event.start_mark)})",
+                raise _Problem(_path_text(self._path), f"a list or mapping used as a key ({_mark_text(event.start_mark)})",
                                "a plain key such as 'name:'")
             tag = getattr(event, "tag", None)
             if tag not in (None, "!") and tag not in _ALLOWED_TAGS:
-                raise _Problem(where, f"tag {_short(_tag_text(tag))} ({_mark_text(event.start_mark)})",
+                raise _Problem(_path_text(self._path), f"tag {_short(_tag_text(tag))} ({_mark_text(event.start_mark)})",
                                "a plain YAML value without tags (allowed: !!str, !!int, !!float, "
                                "!!bool, !!null, !!seq, !!map)")
             node = super().compose_node(parent, index)
             if isinstance(event, AliasEvent):
                 if is_key and not isinstance(node, ScalarNode):
-                    raise _Problem(where, f"an alias to a list or mapping used as a key "
+                    raise _Problem(_path_text(self._path), f"an alias to a list or mapping used as a key "
                                           f"({_mark_text(event.start_mark)})", "a plain key")
             else:
-                self._check_node(node, event, where, is_key)
+                self._check_node(node, event, is_key)
             if is_key:
                 self._check_duplicate(parent, node, event)  # type: ignore[arg-type]
             elif pushed:
@@ -199,26 +205,26 @@ class ScenarioLoader(yaml.SafeLoader):
             if pushed:
                 self._path.pop()
 
-    def _check_node(self, node: Node, event: Any, where: str, is_key: bool) -> None:
+    def _check_node(self, node: Node, event: Any, is_key: bool) -> None:
         explicit = getattr(event, "tag", None) not in (None, "!")
         if isinstance(node, ScalarNode):
             if node.tag == _TAG + "merge" and not is_key:
-                raise _Problem(where, f"'<<' as a value ({_mark_text(node.start_mark)})",
+                raise _Problem(_path_text(self._path), f"'<<' as a value ({_mark_text(node.start_mark)})",
                                "'<<' only as a merge key ('<<: *defaults'), or quote it")
             if node.tag not in _SCALAR_TAGS and node.tag != _TAG + "merge":
-                raise _Problem(where, f"tag {_tag_text(node.tag)} on a plain value ({_mark_text(node.start_mark)})",
+                raise _Problem(_path_text(self._path), f"tag {_tag_text(node.tag)} on a plain value ({_mark_text(node.start_mark)})",
                                "a tag for plain values (!!str, !!int, !!float, !!bool, !!null)")
             if explicit and node.tag != _TAG + "str":
                 implied = self.resolve(ScalarNode, node.value, (True, False))
                 if implied != node.tag and not (node.tag == _TAG + "float" and implied == _TAG + "int"):
-                    raise _Problem(where, f"{_tag_text(node.tag)} {_short(node.value)} "
+                    raise _Problem(_path_text(self._path), f"{_tag_text(node.tag)} {_short(node.value)} "
                                           f"({_mark_text(node.start_mark)})",
                                    f"a value that is a valid {_tag_text(node.tag)[2:]}")
             if node.tag == _TAG + "int" and len(node.value) > MAX_INT_CHARS:
-                raise _Problem(where, f"an integer of {len(node.value)} characters ({_mark_text(node.start_mark)})",
+                raise _Problem(_path_text(self._path), f"an integer of {len(node.value)} characters ({_mark_text(node.start_mark)})",
                                f"an integer of at most {MAX_INT_CHARS} characters")
         elif node.tag != _KIND_TAG[type(node)]:
-            raise _Problem(where, f"tag {_tag_text(node.tag)} on a {'list' if isinstance(node, SequenceNode) else 'mapping'} "
+            raise _Problem(_path_text(self._path), f"tag {_tag_text(node.tag)} on a {'list' if isinstance(node, SequenceNode) else 'mapping'} "
                                   f"({_mark_text(node.start_mark)})",
                            "!!seq on lists and !!map on mappings, or no tag")
 

@@ -177,6 +177,66 @@ def raycast(angles: np.ndarray, circles: np.ndarray, segments: np.ndarray, range
     return np.where(hits <= range_max, hits, np.inf)
 
 
+def observe_world(
+    stamp: float,
+    *,
+    robot_position: np.ndarray,
+    robot_yaw: float,
+    robot_velocity: np.ndarray,
+    goal: np.ndarray,
+    ids: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray,
+    radii: np.ndarray,
+    world_map: StaticMap,
+    kinematics: Kinematics = "holonomic",
+    robot_yaw_rate: float = 0.0,
+    goal_tolerance: float = 0.3,
+    beams: int = 90,
+    range_max: float = 8.0,
+) -> Observation:
+    """What a perfect sensor suite reports of a world-frame state, in the planning frame.
+
+    The planning frame sits at the robot, its x-axis along ``robot_yaw`` (unicycle) or toward the
+    goal (holonomic). Positions, velocities and the goal are world-frame (2,) or (N, 2) arrays
+    [m, m/s]; ``world_map`` is in world coordinates. ``beams = 0`` gives no scan.
+    """
+    robot_position = np.asarray(robot_position, dtype=np.float64)
+    goal = np.asarray(goal, dtype=np.float64)
+    to_goal = goal - robot_position
+    frame_yaw = float(robot_yaw) if kinematics == "unicycle" else float(np.arctan2(to_goal[1], to_goal[0]))
+    frame = Frame2D(origin=robot_position, yaw=frame_yaw)
+    positions = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
+    radii = np.asarray(radii, dtype=np.float64).reshape(-1)
+    local_map = world_map.transformed(frame)
+    scan = None
+    if beams:
+        angles = np.linspace(-np.pi, np.pi, beams, endpoint=False)
+        circles = np.concatenate([np.column_stack([frame.points_to_frame(positions), radii]).reshape(-1, 3),
+                                  local_map.discs])
+        scan = LidarScan(stamp, angles, raycast(angles, circles, local_map.all_segments(), range_max), 0.05,
+                         range_max)
+    robot_velocity = np.asarray(robot_velocity, dtype=np.float64)
+    return Observation(
+        stamp=stamp,
+        frame=frame,
+        robot=RobotState(stamp, np.zeros(2), frame.vectors_to_frame(robot_velocity), robot_yaw - frame_yaw,
+                         robot_yaw_rate),
+        goal=Goal(frame.points_to_frame(goal), goal_tolerance),
+        scan=scan,
+        odometry=Odometry(stamp, robot_velocity, robot_yaw_rate, np.array([*robot_position, robot_yaw])),
+        detections=Detections(
+            stamp=stamp,
+            ids=np.asarray(ids, np.int64).reshape(-1),
+            positions=frame.points_to_frame(positions).reshape(-1, 2),
+            velocities=frame.vectors_to_frame(np.asarray(velocities, dtype=np.float64)).reshape(-1, 2),
+            radii=radii,
+            classes=tuple("pedestrian" for _ in range(len(radii))),
+        ),
+        static_map=local_map,
+    )
+
+
 def make_episode(
     steps: int = 6,
     *,
@@ -185,16 +245,17 @@ def make_episode(
     seed: int = 0,
     kinematics: Kinematics = "holonomic",
     start_stamp: float = 0.0,
-    robot_speed: float = 0.5,
+    robot_speed: float = 0.8,
+    robot_yaw_rate: float = 0.6,
     churn: bool = True,
     with_scan: bool = True,
     beams: int = 90,
 ) -> SyntheticEpisode:
     """A synthetic episode of ``steps`` observations at spacing ``dt``.
 
-    The robot starts at world (1.0, 2.0) heading 0.4 rad and drives along its heading at
-    ``robot_speed``; the planning frame follows it (heading for a unicycle base, goal direction for
-    a holonomic one, so it turns too). Participants (ids 11, 12, ...) start 1.5-4 m away with
+    The robot starts at world (1.0, 2.0) heading 0.4 rad and drives an arc at ``robot_speed``
+    [m/s] and ``robot_yaw_rate`` [rad/s]; the planning frame follows it (heading for a unicycle
+    base, goal direction for a holonomic one), so it moves and turns between cycles. Participants (ids 11, 12, ...) start 1.5-4 m away with
     seeded random velocities. With ``churn`` the last participant is detected only from step
     ``steps // 3`` on and the first one is no longer detected after step ``steps - 1 - steps // 3``.
     """
@@ -225,39 +286,27 @@ def make_episode(
     observations = []
     for t in range(steps):
         stamp = start_stamp + t * dt
-        robot_world = start + heading * robot_speed * (stamp - start_stamp)
-        to_goal = goal_world - robot_world
-        frame_yaw = yaw if kinematics == "unicycle" else float(np.arctan2(to_goal[1], to_goal[0]))
-        frame = Frame2D(origin=robot_world, yaw=frame_yaw)
-        pw = p0 + v * (stamp - start_stamp)
         keep = present[t]
-        local_map = world_map.transformed(frame)
-        scan = None
-        if with_scan:
-            beam_angles = np.linspace(-np.pi, np.pi, beams, endpoint=False)
-            circles = np.concatenate(
-                [np.column_stack([frame.points_to_frame(pw[keep]), radii[keep]]).reshape(-1, 3), local_map.discs]
-            )
-            scan = LidarScan(stamp, beam_angles, raycast(beam_angles, circles, local_map.all_segments(), 8.0),
-                             0.05, 8.0)
+        yaw_t = yaw + robot_yaw_rate * (stamp - start_stamp)
+        if abs(robot_yaw_rate) > 1e-12:
+            arc = np.array([np.sin(yaw_t) - np.sin(yaw), np.cos(yaw) - np.cos(yaw_t)]) / robot_yaw_rate
+        else:
+            arc = heading * (stamp - start_stamp)
         observations.append(
-            Observation(
-                stamp=stamp,
-                frame=frame,
-                robot=RobotState(stamp, np.zeros(2), frame.vectors_to_frame(heading * robot_speed),
-                                 yaw - frame_yaw, 0.0),
-                goal=Goal(frame.points_to_frame(goal_world), 0.3),
-                scan=scan,
-                odometry=Odometry(stamp, heading * robot_speed, 0.0, np.array([*robot_world, yaw])),
-                detections=Detections(
-                    stamp=stamp,
-                    ids=ids[keep],
-                    positions=frame.points_to_frame(pw[keep]).reshape(-1, 2),
-                    velocities=frame.vectors_to_frame(v[keep]).reshape(-1, 2),
-                    radii=radii[keep],
-                    classes=tuple("pedestrian" for _ in ids[keep]),
-                ),
-                static_map=local_map,
+            observe_world(
+                stamp,
+                robot_position=start + robot_speed * arc,
+                robot_yaw=yaw_t,
+                robot_velocity=robot_speed * np.array([np.cos(yaw_t), np.sin(yaw_t)]),
+                robot_yaw_rate=robot_yaw_rate,
+                goal=goal_world,
+                ids=ids[keep],
+                positions=(p0 + v * (stamp - start_stamp))[keep],
+                velocities=v[keep],
+                radii=radii[keep],
+                world_map=world_map,
+                kinematics=kinematics,
+                beams=beams if with_scan else 0,
             )
         )
     return SyntheticEpisode(tuple(observations), ids, p0, v, radii, present, start_stamp, world_map)
@@ -394,7 +443,7 @@ def _finite(x: Any) -> bool:
 
 # ------------------------------------------------------------------------------ per kind
 def check_tracks(who: str, tracks: Any, observation: Observation, context: ComponentContext,
-                 truth: np.ndarray | None = None, tolerance: float = 0.5) -> None:
+                 truth: np.ndarray | None = None, tolerance: float = 0.25) -> None:
     """Types, shapes, finiteness and frame of a tracker's output."""
     _expect(isinstance(tracks, Tracks), who, f"update() returned {type(tracks).__name__}, expected Tracks")
     n, H = tracks.count, context.history_steps
@@ -454,7 +503,7 @@ def check_tracker(build: Callable[[], Component], context: ComponentContext, see
                                "(SAFETY.md rule 6)")
 
 
-def _check_histories(who: str, tracks: Tracks, episode: SyntheticEpisode, step: int, tolerance: float = 0.5) -> None:
+def _check_histories(who: str, tracks: Tracks, episode: SyntheticEpisode, step: int, tolerance: float = 0.25) -> None:
     """Each valid history sample lies near its participant's true past position, in this frame."""
     if tracks.count == 0:
         return
@@ -740,5 +789,6 @@ __all__ = [
     "make_observation",
     "make_observations",
     "make_tracks",
+    "observe_world",
     "raycast",
 ]

@@ -219,7 +219,8 @@ class Tracks:
         object.__setattr__(self, "velocities", _frozen_array(self.velocities).reshape(n, 2))
         object.__setattr__(self, "radii", _frozen_array(self.radii).reshape(n))
         object.__setattr__(self, "covariances", _frozen_array(self.covariances).reshape(n, 4, 4))
-        h = np.asarray(self.history).shape[1] if n else np.asarray(self.history).reshape(0, -1, 2).shape[1]
+        hist, valid = np.asarray(self.history), np.asarray(self.history_valid)
+        h = hist.shape[1] if hist.ndim == 3 else (valid.shape[1] if valid.ndim == 2 else 0)
         object.__setattr__(self, "history", _frozen_array(self.history).reshape(n, h, 2))
         object.__setattr__(self, "history_valid", _frozen_array(self.history_valid, bool).reshape(n, h))
 

@@ -28,3 +28,79 @@ def test_component_conforms(kind: str, name: str, kinematics: str) -> None:
     if module is not None and importlib.util.find_spec(module) is None:
         pytest.skip(f"{module} does not exist yet")
     check_component(kind, REGISTRY.info(kind, name), make_context(kinematics))
+
+
+# ------------------------------------------------------------- the kit catches what it should
+import numpy as np  # noqa: E402
+
+from jppd_builtin.ground_truth import GroundTruthTracker  # noqa: E402
+from jppd_builtin.no_guidance import NoGuidance  # noqa: E402
+from jppd_builtin.passthrough import PassthroughFilter  # noqa: E402
+from jppd_builtin.straight import StraightPlanner  # noqa: E402
+from jppd_core.hookspecs import ComponentInfo  # noqa: E402
+from jppd_core.testing import ConformanceError  # noqa: E402
+from jppd_core.types import FilterResult, Tracks  # noqa: E402
+
+
+class FrameBugTracker(GroundTruthTracker):
+    """Keeps histories in the planning frame of the cycle they were seen in (the classic bug)."""
+
+    def _update(self, observation):  # type: ignore[no-untyped-def]
+        tracks = super()._update(observation)
+        raw = observation.frame.points_to_world(tracks.history)  # back to world...
+        first = self.__dict__.setdefault("_first_frame", observation.frame)
+        stale = first.points_to_frame(raw)  # ...and into a frame that no longer holds
+        return Tracks(tracks.stamp, tracks.ids, tracks.positions, tracks.velocities, tracks.radii,
+                      tracks.covariances, stale, tracks.history_valid, tracks.history_dt, tracks.classes)
+
+    def reset(self, seed):  # type: ignore[no-untyped-def]
+        super().reset(seed)
+        self.__dict__.pop("_first_frame", None)
+
+
+class ClockBlindTracker(GroundTruthTracker):
+    def _check_clock(self, observation):  # type: ignore[no-untyped-def]
+        return None
+
+
+class NoisyPlanner(StraightPlanner):
+    """Draws from the shared context rng without re-seeding it in reset."""
+
+    def _plan(self, observation, tracks, forecast):  # type: ignore[no-untyped-def]
+        plan = super()._plan(observation, tracks, forecast)
+        jitter = self.context.rng.normal(0.0, 0.01, plan.trajectory.shape)
+        return type(plan)(plan.stamp, plan.trajectory + jitter, plan.dt, plan.command)
+
+
+class UntimedPlanner(StraightPlanner):
+    def plan(self, observation, tracks, forecast):  # type: ignore[no-untyped-def]
+        return self._plan(observation, tracks, forecast)
+
+
+class WrongGradientGuidance(NoGuidance):
+    def _value_and_grad(self, joint):  # type: ignore[no-untyped-def]
+        y = np.asarray(joint)
+        return np.sum(y**2, axis=(1, 2, 3)), 1.0 * y  # true gradient is 2 y
+
+
+class LeakyFilter(PassthroughFilter):
+    def _filter(self, request):  # type: ignore[no-untyped-def]
+        return FilterResult(request.observation.stamp, request.nominal, request.nominal, "pass")
+
+
+@pytest.mark.parametrize(
+    ("kind", "cls", "message"),
+    [
+        ("tracker", FrameBugTracker, "re-expressed in the current planning frame"),
+        ("tracker", ClockBlindTracker, "errors.ClockError"),
+        ("planner", NoisyPlanner, "not deterministic"),
+        ("planner", UntimedPlanner, "timing template"),
+        ("guidance", WrongGradientGuidance, "finite differences"),
+        ("safety_filter", LeakyFilter, "not finite"),
+        ("planner", GroundTruthTracker, "not a Planner"),
+    ],
+)
+def test_the_kit_catches_broken_components(kind: str, cls: type, message: str) -> None:
+    info = ComponentInfo("broken", kind, lambda params, context: cls(context, params), "broken on purpose")
+    with pytest.raises(ConformanceError, match=message):
+        check_component(kind, info, make_context("unicycle"))

@@ -12,7 +12,7 @@ away from the keep-clear discs shifts none of that obstacle's other parameters. 
 are unused); a group cut off by ``count`` keeps its full layout, so truncation moves nobody.
 
 **Staying inside.** Each motion is defined in the unbounded plane and folded into the region
-by mirror reflection per axis (``x -> lo + |((x - lo) mod 2L) - ...|``), which keeps every speed
+by mirror reflection per axis (``x -> lo + L - |((x - lo) mod 2L) - L|``), which keeps every speed
 exactly and flips the velocity component at the wall. The folded point is the disc centre,
 bounded by the region shrunk by the radius, so the whole disc stays inside. A group folds its
 reference point into the box where every member fits, so the formation stays rigid. For
@@ -45,8 +45,8 @@ about a fifth of the obstacles move in groups.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -73,15 +73,34 @@ HARD_TRIES = 2000  # starts clear of the keep-clear discs only
 
 
 def _unit(theta: np.ndarray | float) -> np.ndarray:
-    return np.stack([np.cos(theta), np.sin(theta)], axis=-1)
+    """Unit vectors (..., 2) of angles (...) [rad]."""
+    theta = np.asarray(theta, dtype=np.float64)
+    out = np.empty(theta.shape + (2,))
+    np.cos(theta, out=out[..., 0])
+    np.sin(theta, out=out[..., 1])
+    return out
 
 
 # ---------------------------------------------------------------------------------- motions
-# Each motion maps times t >= 0, shape (T,), to unfolded positions and velocities (T, 2).
+# Each motion class evaluates a batch of M of its kind at once: ``batch(params, t)`` maps times
+# t >= 0 (T,) and parameters stacked over motions ((M,) or (M, 2) per field) to unfolded
+# positions and velocities (T, M, 2). ``evaluate`` is the batch of one. Batching by class keeps
+# ``state(t)`` at a handful of numpy calls whatever the obstacle count.
+
+
+def _stack(motions: Sequence[Any]) -> dict[str, np.ndarray]:
+    return {f.name: np.array([getattr(m, f.name) for m in motions], dtype=np.float64) for f in fields(motions[0])}
+
+
+class _Batched:
+    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Unfolded positions (T, 2) [m] and velocities (T, 2) [m/s] at times ``t`` (T,) >= 0 [s]."""
+        p, v = type(self).batch(_stack([self]), np.asarray(t, dtype=np.float64).reshape(-1))
+        return p[:, 0], v[:, 0]
 
 
 @dataclass(frozen=True, eq=False)
-class LinearMotion:
+class LinearMotion(_Batched):
     """Constant velocity from ``start``."""
 
     start: np.ndarray  # (2,) [m]
@@ -91,14 +110,15 @@ class LinearMotion:
     def peak_speed(self) -> float:
         return float(np.hypot(*self.velocity))
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = self.start + t[:, None] * self.velocity
-        return p, np.broadcast_to(self.velocity, p.shape).copy()
+    @staticmethod
+    def batch(q: dict[str, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = q["start"] + t[:, None, None] * q["velocity"]
+        return p, np.broadcast_to(q["velocity"], p.shape).copy()
 
 
 @dataclass(frozen=True, eq=False)
-class ArcMotion:
-    """Constant speed and turn rate (``curved``, ``circular``); ``turn_rate`` != 0."""
+class ArcMotion(_Batched):
+    """Constant speed and turn rate (``curved``, ``circular``); a zero turn rate is a line."""
 
     start: np.ndarray  # (2,) [m]
     heading: float  # [rad] at t = 0
@@ -109,19 +129,23 @@ class ArcMotion:
     def peak_speed(self) -> float:
         return self.speed
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if self.turn_rate == 0.0:  # only with a zero speed band
-            return LinearMotion(self.start, self.speed * _unit(self.heading)).evaluate(t)
-        th = self.heading + self.turn_rate * t
-        k = self.speed / self.turn_rate
-        p = self.start + k * np.stack(
-            [np.sin(th) - math.sin(self.heading), math.cos(self.heading) - np.cos(th)], axis=-1
-        )
-        return p, self.speed * _unit(th)
+    @staticmethod
+    def batch(q: dict[str, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h0, w, sp = q["heading"], q["turn_rate"], q["speed"]
+        straight = w == 0.0  # only with a zero speed band
+        tt = t[:, None]
+        th = h0 + w * tt  # (T, M)
+        k = np.where(straight, 0.0, sp / np.where(straight, 1.0, w))
+        arc = np.empty(th.shape + (2,))
+        arc[..., 0] = np.sin(th) - np.sin(h0)
+        arc[..., 1] = np.cos(h0) - np.cos(th)
+        line = (sp * tt)[..., None] * _unit(h0)
+        p = q["start"] + np.where(straight[:, None], line, k[:, None] * arc)
+        return p, sp[:, None] * _unit(th)
 
 
 @dataclass(frozen=True, eq=False)
-class RampMotion:
+class RampMotion(_Batched):
     """Straight line; speed changes at ``accel`` from ``speed_start`` to ``speed_end``, then holds."""
 
     start: np.ndarray  # (2,) [m]
@@ -134,18 +158,20 @@ class RampMotion:
     def peak_speed(self) -> float:
         return max(self.speed_start, self.speed_end)
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        a = math.copysign(self.accel, self.speed_end - self.speed_start)
-        t_ramp = abs(self.speed_end - self.speed_start) / self.accel
-        tr = np.minimum(t, t_ramp)
-        s = self.speed_start * tr + 0.5 * a * tr * tr + self.speed_end * np.maximum(t - t_ramp, 0.0)
-        speed = self.speed_start + a * tr
-        u = _unit(self.heading)
-        return self.start + s[:, None] * u, speed[:, None] * u
+    @staticmethod
+    def batch(q: dict[str, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        v0, v1, acc = q["speed_start"], q["speed_end"], q["accel"]
+        a = np.copysign(acc, v1 - v0)
+        t_ramp = np.abs(v1 - v0) / acc
+        tt = t[:, None]
+        tr = np.minimum(tt, t_ramp)
+        s = v0 * tr + 0.5 * a * tr * tr + v1 * np.maximum(tt - t_ramp, 0.0)
+        u = _unit(q["heading"])  # (M, 2)
+        return q["start"] + s[..., None] * u, (v0 + a * tr)[..., None] * u
 
 
 @dataclass(frozen=True, eq=False)
-class ZigzagMotion:
+class ZigzagMotion(_Batched):
     """Constant speed, legs of ``leg_s`` alternating ``heading +/- half_angle``; the first is half long."""
 
     start: np.ndarray  # (2,) [m]
@@ -158,25 +184,29 @@ class ZigzagMotion:
     def peak_speed(self) -> float:
         return self.speed
 
-    def _walk(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        d_plus = self.speed * self.leg_s * _unit(self.heading + self.half_angle)
-        d_minus = self.speed * self.leg_s * _unit(self.heading - self.half_angle)
-        n = np.floor(s / self.leg_s)
-        n_plus, n_minus = np.ceil(n / 2.0), np.floor(n / 2.0)
+    @staticmethod
+    def _walk(q: dict[str, np.ndarray], s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        h, sp, al, leg = q["heading"], q["speed"], q["half_angle"], q["leg_s"]
+        d_plus = (sp * leg)[:, None] * _unit(h + al)  # (M, 2)
+        d_minus = (sp * leg)[:, None] * _unit(h - al)
+        n = np.floor(s / leg)  # (T, M)
         sign = np.where(n % 2 == 0, 1.0, -1.0)
-        v = self.speed * _unit(self.heading + sign * self.half_angle)
-        p = n_plus[:, None] * d_plus + n_minus[:, None] * d_minus + (s - n * self.leg_s)[:, None] * v
+        v = sp[:, None] * _unit(h + sign * al)
+        p = (np.ceil(n / 2.0)[..., None] * d_plus + np.floor(n / 2.0)[..., None] * d_minus
+             + (s - n * leg)[..., None] * v)
         return p, v
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        # Shift by half a leg so the path is centred on the mean direction through ``start``.
-        p0, _ = self._walk(np.array([0.5 * self.leg_s]))
-        p, v = self._walk(t + 0.5 * self.leg_s)
-        return self.start + p - p0, v
+    @staticmethod
+    def batch(q: dict[str, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # Shifted by half a leg so the path is centred on the mean direction through ``start``.
+        half = 0.5 * q["leg_s"]
+        p0, _ = ZigzagMotion._walk(q, half[None, :])
+        p, v = ZigzagMotion._walk(q, t[:, None] + half)
+        return q["start"] + p - p0, v
 
 
 @dataclass(frozen=True, eq=False)
-class SinusoidalMotion:
+class SinusoidalMotion(_Batched):
     """Forward at ``forward_speed`` along ``heading`` plus ``amplitude * sin(omega t)`` sideways."""
 
     start: np.ndarray  # (2,) [m]
@@ -189,17 +219,19 @@ class SinusoidalMotion:
     def peak_speed(self) -> float:
         return float(math.hypot(self.forward_speed, self.amplitude * self.omega))
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        e_par, e_perp = _unit(self.heading), _unit(self.heading + math.pi / 2.0)
-        lat = self.amplitude * np.sin(self.omega * t)
-        lat_v = self.amplitude * self.omega * np.cos(self.omega * t)
-        p = self.start + (self.forward_speed * t)[:, None] * e_par + lat[:, None] * e_perp
-        v = self.forward_speed * e_par + lat_v[:, None] * e_perp
+    @staticmethod
+    def batch(q: dict[str, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        e_par, e_perp = _unit(q["heading"]), _unit(q["heading"] + math.pi / 2.0)  # (M, 2)
+        amp, om, fw = q["amplitude"], q["omega"], q["forward_speed"]
+        wt = om * t[:, None]
+        lat, lat_v = amp * np.sin(wt), amp * om * np.cos(wt)
+        p = q["start"] + (fw * t[:, None])[..., None] * e_par + lat[..., None] * e_perp
+        v = fw[:, None] * e_par + lat_v[..., None] * e_perp
         return p, v
 
 
 @dataclass(frozen=True, eq=False)
-class SpiralMotion:
+class SpiralMotion(_Batched):
     """Constant speed; radius about ``centre`` goes r_in -> r_out -> r_in at ``radial_speed``.
 
     With r(t) piecewise linear, the polar angle integrates in closed form:
@@ -218,21 +250,21 @@ class SpiralMotion:
     def peak_speed(self) -> float:
         return self.speed
 
-    def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        rho = self.radial_speed
-        vt = math.sqrt(max(self.speed**2 - rho**2, 0.0))
-        half = (self.r_out - self.r_in) / rho
-        k = np.floor(t / half)
-        tau = t - k * half
+    @staticmethod
+    def batch(q: dict[str, np.ndarray], t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        rho, r_in, r_out, d = q["radial_speed"], q["r_in"], q["r_out"], q["direction"]
+        vt = np.sqrt(np.maximum(q["speed"] ** 2 - rho**2, 0.0))
+        half = (r_out - r_in) / rho
+        k = np.floor(t[:, None] / half)  # (T, M) completed half cycles
+        tau = t[:, None] - k * half
         outward = k % 2 == 0
-        r = np.where(outward, self.r_in + rho * tau, self.r_out - rho * tau)
-        gain = vt / rho
-        partial = np.where(outward, np.log(r / self.r_in), np.log(self.r_out / r))
-        phi = self.phase + self.direction * gain * (k * math.log(self.r_out / self.r_in) + partial)
+        r = np.where(outward, r_in + rho * tau, r_out - rho * tau)
+        partial = np.where(outward, np.log(r / r_in), np.log(r_out / r))
+        phi = q["phase"] + d * (vt / rho) * (k * np.log(r_out / r_in) + partial)
         e_r, e_phi = _unit(phi), _unit(phi + math.pi / 2.0)
         r_dot = np.where(outward, rho, -rho)
-        p = self.centre + r[:, None] * e_r
-        v = r_dot[:, None] * e_r + (self.direction * vt) * e_phi
+        p = q["centre"] + r[..., None] * e_r
+        v = r_dot[..., None] * e_r + (d * vt)[:, None] * e_phi
         return p, v
 
 
@@ -261,8 +293,9 @@ class PiecewiseMotion:
         return PiecewiseMotion(times, pos, np.asarray(velocities, dtype=np.float64))
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        k = np.searchsorted(self.knot_times, t, side="right") - 1
-        k = np.clip(k, 0, len(self.knot_times) - 1)
+        """Unfolded positions (T, 2) [m] and velocities (T, 2) [m/s] at times ``t`` (T,) >= 0 [s]."""
+        t = np.asarray(t, dtype=np.float64).reshape(-1)
+        k = np.maximum(np.searchsorted(self.knot_times, t, side="right") - 1, 0)  # t >= 0 = knot 0
         v = self.velocities[k]
         return self.knot_positions[k] + (t - self.knot_times[k])[:, None] * v, v
 
@@ -271,7 +304,7 @@ Motion = LinearMotion | ArcMotion | RampMotion | ZigzagMotion | SinusoidalMotion
 
 
 def _fold(x: np.ndarray, v: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Mirror-fold positions x (T, 2) into [lo, hi] per axis; velocities flip where mirrored."""
+    """Mirror-fold positions x (..., 2) into [lo, hi] (broadcast) per axis; velocities flip where mirrored."""
     span = hi - lo
     degenerate = span <= 0.0
     span_ = np.where(degenerate, 1.0, span)
@@ -303,13 +336,28 @@ class ScriptedObstacles:
     box_lo: np.ndarray  # (C, 2) [m] fold box of the reference point
     box_hi: np.ndarray  # (C, 2) [m]
     motions: tuple[Motion, ...]  # (C,) unfolded motion of each obstacle's reference point
-    _unique: tuple[int, ...] = field(init=False, repr=False, compare=False)
+    _plan: Any = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        # Evaluation plan: unique motions (a group shares one), batched by motion class.
         first: dict[int, int] = {}
-        for i, m in enumerate(self.motions):
-            first.setdefault(id(m), i)
-        object.__setattr__(self, "_unique", tuple(first[id(m)] for m in self.motions))
+        for m in self.motions:
+            first.setdefault(id(m), len(first))
+        to_unique = np.array([first[id(m)] for m in self.motions], dtype=np.int64)
+        uniq = list({id(m): m for m in self.motions}.values())
+        owner = [int(np.flatnonzero(to_unique == u)[0]) for u in range(len(uniq))]
+        by_class: dict[type, list[int]] = {}
+        for u, m in enumerate(uniq):
+            by_class.setdefault(type(m), []).append(u)
+        batches, piecewise = [], []
+        for cls, us in by_class.items():
+            if cls is PiecewiseMotion:
+                piecewise += [(u, uniq[u]) for u in us]
+            else:
+                batches.append((cls.batch, np.array(us), _stack([uniq[u] for u in us])))
+        lo = self.box_lo[owner].reshape(-1, 2)
+        hi = self.box_hi[owner].reshape(-1, 2)
+        object.__setattr__(self, "_plan", (len(uniq), to_unique, batches, piecewise, lo, hi))
 
     @property
     def count(self) -> int:
@@ -318,22 +366,19 @@ class ScriptedObstacles:
     def trajectory(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities at ``times`` (T,) [s] -> (T, C, 2) [m] and (T, C, 2) [m/s]."""
         t = np.asarray(times, dtype=np.float64).reshape(-1)
-        n_t, c = t.shape[0], self.count
-        pos, vel = np.zeros((n_t, c, 2)), np.zeros((n_t, c, 2))
+        n_u, to_unique, batches, piecewise, lo, hi = self._plan
         neg = t < 0.0
-        tp = np.where(neg, 0.0, t)
-        cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        for i in range(c):
-            j = self._unique[i]
-            if j not in cache:
-                p, v = self.motions[i].evaluate(tp)
-                if neg.any():  # warm-up: straight at the t = 0+ velocity
-                    p = np.where(neg[:, None], p + t[:, None] * v, p)
-                cache[j] = _fold(p, v, self.box_lo[i], self.box_hi[i])
-            p, v = cache[j]
-            pos[:, i] = p + self.offsets[i]
-            vel[:, i] = v
-        return pos, vel
+        tp = np.maximum(t, 0.0)
+        p = np.zeros((t.shape[0], n_u, 2))
+        v = np.zeros((t.shape[0], n_u, 2))
+        for batch, us, params in batches:
+            p[:, us], v[:, us] = batch(params, tp)
+        for u, m in piecewise:
+            p[:, u], v[:, u] = m.evaluate(tp)
+        if neg.any():  # warm-up: straight at the t = 0+ velocity
+            p = np.where(neg[:, None, None], p + t[:, None, None] * v, p)
+        p, v = _fold(p, v, lo, hi)
+        return p[:, to_unique] + self.offsets, v[:, to_unique]
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Positions (C, 2) [m] and velocities (C, 2) [m/s] at time ``t`` [s] (any real t)."""

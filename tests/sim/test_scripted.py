@@ -118,7 +118,11 @@ def test_more_obstacles_leave_the_first_ones_unchanged():
             assert small.count == n
             assert small.patterns == big.patterns[:n]
             assert np.array_equal(small.radii, big.radii[:n])
-            assert np.array_equal(small.trajectory(TIMES)[0], big.trajectory(TIMES)[0][:, :n])
+            for a, b in zip(small.motions, big.motions):  # parameters bit for bit
+                assert type(a) is type(b)
+                assert all(np.array_equal(vars(a)[k], vars(b)[k]) for k in vars(a))
+            # positions to rounding: motions are evaluated in batches whose size follows the count
+            np.testing.assert_allclose(small.trajectory(TIMES)[0], big.trajectory(TIMES)[0][:, :n], rtol=0, atol=1e-12)
 
 
 def test_keep_clear_resamples_deterministically():
