@@ -106,9 +106,10 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
         static_map = build_static_map(scenario.world)
         if plot:
             plot_episode(history, static_map, out / f"{stem}.png",
-                         title=f"{scenario.name} / {history.planner} / seed {history.episode_seed}: {history.outcome}")
+                         title=f"{scenario.name} / {history.planner} / seed {history.episode_seed}: {history.outcome}",
+                         bounds=(0.0, 0.0, *scenario.world.size), near_miss_m=scenario.metrics.near_miss_m)
         if record:
-            record_episode(history, static_map, out / f"{stem}.rrd")
+            record_episode(history, static_map, out / f"{stem}.rrd", plans=history.planned_trajectories)
 
     result = run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress)
     if out is not None:

@@ -159,6 +159,9 @@ class ScenarioLoader(yaml.SafeLoader):
         self._seen: dict[int, dict[tuple[str, str], Any]] = {}  # id(mapping) -> key -> mark
         self.lines: dict[tuple[Any, ...], int] = {}  # key path -> 1-based line of its value
 
+    def _refuse(self, found: str, mark: Any, expected: str, path: Sequence[Any] | None = None) -> _Problem:
+        return _Problem(_path_text(self._path if path is None else path), f"{found} ({_mark_text(mark)})", expected)
+
     def compose_node(self, parent: Node | None, index: Any) -> Node:
         is_key = isinstance(parent, MappingNode) and index is None
         seg: Any = None
@@ -172,70 +175,70 @@ class ScenarioLoader(yaml.SafeLoader):
         self._depth += 1
         try:
             event = self.peek_event()
+            mark = event.start_mark
             if self._depth > MAX_DEPTH:
-                raise _Problem(_path_text(self._path), f"nesting deeper than {MAX_DEPTH} levels ({_mark_text(event.start_mark)})",
-                               f"at most {MAX_DEPTH} levels of nested lists and mappings")
+                raise self._refuse(f"nesting deeper than {MAX_DEPTH} levels", mark,
+                                   f"at most {MAX_DEPTH} levels of nested lists and mappings")
             if not isinstance(event, AliasEvent):
                 self._nodes += 1
                 if self._nodes > MAX_NODES:
-                    raise _Problem("", f"more than {MAX_NODES:,} values ({_mark_text(event.start_mark)})",
-                                   f"at most {MAX_NODES:,} values in a scenario file")
+                    raise self._refuse(f"more than {MAX_NODES:,} values", mark,
+                                       f"at most {MAX_NODES:,} values in a scenario file", path=())
             if is_key and not isinstance(event, (ScalarEvent, AliasEvent)):
-                raise _Problem(_path_text(self._path), f"a list or mapping used as a key ({_mark_text(event.start_mark)})",
-                               "a plain key such as 'name:'")
+                raise self._refuse("a list or mapping used as a key", mark, "a plain key such as 'name:'")
             tag = getattr(event, "tag", None)
             if tag not in (None, "!") and tag not in _ALLOWED_TAGS:
-                raise _Problem(_path_text(self._path), f"tag {_short(_tag_text(tag))} ({_mark_text(event.start_mark)})",
-                               "a plain YAML value without tags (allowed: !!str, !!int, !!float, "
-                               "!!bool, !!null, !!seq, !!map)")
+                raise self._refuse(f"tag {_short(_tag_text(tag))}", mark,
+                                   "a plain YAML value without tags (allowed: !!str, !!int, !!float, "
+                                   "!!bool, !!null, !!seq, !!map)")
             node = super().compose_node(parent, index)
             if isinstance(event, AliasEvent):
                 if is_key and not isinstance(node, ScalarNode):
-                    raise _Problem(_path_text(self._path), f"an alias to a list or mapping used as a key "
-                                          f"({_mark_text(event.start_mark)})", "a plain key")
+                    raise self._refuse("an alias to a list or mapping used as a key", mark, "a plain key")
             else:
-                self._check_node(node, event, is_key)
+                self._check_node(node, tag not in (None, "!"), is_key)
             if is_key:
-                self._check_duplicate(parent, node, event)  # type: ignore[arg-type]
+                self._check_duplicate(parent, node, mark)  # type: ignore[arg-type]
             elif pushed:
-                self.lines.setdefault(tuple(self._path), event.start_mark.line + 1)
+                self.lines.setdefault(tuple(self._path), mark.line + 1)
             return node
         finally:
             self._depth -= 1
             if pushed:
                 self._path.pop()
 
-    def _check_node(self, node: Node, event: Any, is_key: bool) -> None:
-        explicit = getattr(event, "tag", None) not in (None, "!")
-        if isinstance(node, ScalarNode):
-            if node.tag == _TAG + "merge" and not is_key:
-                raise _Problem(_path_text(self._path), f"'<<' as a value ({_mark_text(node.start_mark)})",
-                               "'<<' only as a merge key ('<<: *defaults'), or quote it")
-            if node.tag not in _SCALAR_TAGS and node.tag != _TAG + "merge":
-                raise _Problem(_path_text(self._path), f"tag {_tag_text(node.tag)} on a plain value ({_mark_text(node.start_mark)})",
+    def _check_node(self, node: Node, explicit: bool, is_key: bool) -> None:
+        mark = node.start_mark
+        if not isinstance(node, ScalarNode):
+            if node.tag != _KIND_TAG[type(node)]:
+                kind = "list" if isinstance(node, SequenceNode) else "mapping"
+                raise self._refuse(f"tag {_tag_text(node.tag)} on a {kind}", mark,
+                                   "!!seq on lists and !!map on mappings, or no tag")
+            return
+        if node.tag == _TAG + "merge":
+            if not is_key:
+                raise self._refuse("'<<' as a value", mark, "'<<' only as a merge key ('<<: *defaults'), or quoted")
+            return
+        if node.tag not in _SCALAR_TAGS:
+            raise self._refuse(f"tag {_tag_text(node.tag)} on a plain value", mark,
                                "a tag for plain values (!!str, !!int, !!float, !!bool, !!null)")
-            if explicit and node.tag != _TAG + "str":
-                implied = self.resolve(ScalarNode, node.value, (True, False))
-                if implied != node.tag and not (node.tag == _TAG + "float" and implied == _TAG + "int"):
-                    raise _Problem(_path_text(self._path), f"{_tag_text(node.tag)} {_short(node.value)} "
-                                          f"({_mark_text(node.start_mark)})",
+        if explicit and node.tag != _TAG + "str":
+            implied = self.resolve(ScalarNode, node.value, (True, False))
+            if implied != node.tag and not (node.tag == _TAG + "float" and implied == _TAG + "int"):
+                raise self._refuse(f"{_tag_text(node.tag)} {_short(node.value)}", mark,
                                    f"a value that is a valid {_tag_text(node.tag)[2:]}")
-            if node.tag == _TAG + "int" and len(node.value) > MAX_INT_CHARS:
-                raise _Problem(_path_text(self._path), f"an integer of {len(node.value)} characters ({_mark_text(node.start_mark)})",
+        if node.tag == _TAG + "int" and len(node.value) > MAX_INT_CHARS:
+            raise self._refuse(f"an integer of {len(node.value):,} characters", mark,
                                f"an integer of at most {MAX_INT_CHARS} characters")
-        elif node.tag != _KIND_TAG[type(node)]:
-            raise _Problem(_path_text(self._path), f"tag {_tag_text(node.tag)} on a {'list' if isinstance(node, SequenceNode) else 'mapping'} "
-                                  f"({_mark_text(node.start_mark)})",
-                           "!!seq on lists and !!map on mappings, or no tag")
 
-    def _check_duplicate(self, mapping: MappingNode, key: Node, event: Any) -> None:
+    def _check_duplicate(self, mapping: MappingNode, key: Node, mark: Any) -> None:
         seen = self._seen.setdefault(id(mapping), {})
         ident = (key.tag, key.value)
         if ident in seen:
-            where = _path_text([*self._path, key.value])
-            raise _Problem(where, f"a second {_short(key.value)} key ({_mark_text(event.start_mark)}, the first is "
-                                  f"on line {seen[ident].line + 1})", "each key at most once in a mapping")
-        seen[ident] = event.start_mark
+            raise _Problem(_path_text([*self._path, key.value]),
+                           f"a second {_short(key.value)} key ({_mark_text(mark)}, the first is on line "
+                           f"{seen[ident].line + 1})", "each key at most once in a mapping")
+        seen[ident] = mark
 
     def get_single_node(self) -> Node | None:
         node = super().get_single_node()
@@ -311,6 +314,11 @@ def _yaml_error(err: yaml.YAMLError, text: str) -> _Problem:
         mark = err.problem_mark or err.context_mark
         if "single document" in str(err.context):
             return _Problem(_mark_text(mark), "a second YAML document ('---')", "a single document per file")
+        if "duplicate anchor" in str(err.context):
+            name = re.search(r"anchor '([^']*)'", str(err.context))
+            first = f", the first at {_mark_text(err.context_mark)}" if err.context_mark else ""
+            return _Problem(_mark_text(mark), f"a second anchor &{_clip(name.group(1) if name else '?')}{first}",
+                            "each anchor name (&name) once per file")
         what = err.problem or err.context or "a syntax error"
         if err.context and err.problem and err.context_mark is not None:
             what = f"{what} ({err.context} at {_mark_text(err.context_mark)})"
@@ -660,6 +668,8 @@ def _expected(err: dict[str, Any], parent: _Spot | None, leaf: _Spot | None, key
         return f"no such key{hint} (known keys: {', '.join(known)})" if known else f"no such key{hint}"
     if kind == "jppd_problem":
         return str(ctx.get("expected", err["msg"]))
+    if kind == "invalid_key":
+        return "keys that are strings (quote a number used as a key: '1':)"
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tags = re.findall(r"'([^']*)'", str(ctx.get("expected_tags", "")))
         if not tags and leaf is not None:
@@ -706,8 +716,8 @@ def _found(err: dict[str, Any], key: Any) -> str:
     kind, ctx = err["type"], err.get("ctx") or {}
     if kind in ("missing", "union_tag_not_found"):
         return "nothing"
-    if kind == "extra_forbidden":
-        return f"unknown key {_short(key)}"
+    if kind in ("extra_forbidden", "invalid_key"):
+        return f"{'unknown ' if kind == 'extra_forbidden' else ''}key {_short(key)}"
     if kind == "union_tag_invalid":
         return _short(ctx.get("tag"))
     if kind == "jppd_problem" and "found" in ctx:

@@ -43,19 +43,22 @@ from jppd_core.types import FilterResult, Tracks  # noqa: E402
 
 
 class FrameBugTracker(GroundTruthTracker):
-    """Keeps histories in the planning frame of the cycle they were seen in (the classic bug)."""
+    """Keeps each history sample in the planning frame of the cycle it was seen in (the classic bug)."""
 
     def _update(self, observation):  # type: ignore[no-untyped-def]
         tracks = super()._update(observation)
-        raw = observation.frame.points_to_world(tracks.history)  # back to world...
-        first = self.__dict__.setdefault("_first_frame", observation.frame)
-        stale = first.points_to_frame(raw)  # ...and into a frame that no longer holds
+        seen = self.__dict__.setdefault("_seen", {})
+        history = np.array(tracks.history)
+        for row, pid in enumerate(tracks.ids.tolist()):
+            seen.setdefault(pid, []).append(tracks.positions[row])
+            past = seen[pid][-history.shape[1]:]
+            history[row, -len(past):] = past
         return Tracks(tracks.stamp, tracks.ids, tracks.positions, tracks.velocities, tracks.radii,
-                      tracks.covariances, stale, tracks.history_valid, tracks.history_dt, tracks.classes)
+                      tracks.covariances, history, tracks.history_valid, tracks.history_dt, tracks.classes)
 
     def reset(self, seed):  # type: ignore[no-untyped-def]
         super().reset(seed)
-        self.__dict__.pop("_first_frame", None)
+        self.__dict__.pop("_seen", None)
 
 
 class ClockBlindTracker(GroundTruthTracker):

@@ -21,14 +21,21 @@ slide along walls. An agent already in contact (``d < r``) uses ``(d - r) / dt``
 out within one decision period, as RVO2 does for agent overlaps.
 
 Vectorisation: the incremental LPs are run for all agents at once. Each agent's constraints sit
-in one row of padded (N, L) arrays with a validity mask; the Python loop runs over the line
-index, ``linearProgram1``'s scan over the previous lines is a masked min/max reduction (exact,
-order independent), and rows are updated with ``np.where`` only. Every row therefore performs
-exactly the floating-point operations of the scalar algorithm on its own lines, whatever the
-other rows hold or how wide the padding is, which gives two guarantees: results equal the scalar
-RVO2 port to rounding (the tests check 1e-9), and an agent that is not perceived, or not among
-the nearest perceived, has no influence at all (not even through a signed zero or a NaN in a
-masked slot). No reduction here is a floating-point sum, and nothing goes through BLAS.
+in one row of padded (M, L) arrays with a validity mask (static lines in the leading columns).
+``linearProgram1``'s interval on a line depends on the lines only, so it is computed for every
+line of every row in one (M, L, L) pass (the scan over earlier lines is a masked min/max: exact
+and order independent); the incremental loops then let each row jump to its own next violated
+line, so Python iterates once per violation of the worst row, not once per line. Rows are
+updated with ``np.where`` only. Every row therefore performs exactly the floating-point
+operations of the scalar algorithm on its own lines, whatever the other rows hold or how wide the
+padding is. Two guarantees follow: results equal a scalar RVO2 port to rounding (the tests check
+1e-9), and an agent that is not perceived, or not among the nearest perceived, has no influence
+at all (not even through a signed zero or a NaN in a masked slot). No reduction here is a
+floating-point sum, and nothing goes through BLAS.
+
+Symmetry: like RVO2, two agents on exactly collinear head-on courses slow down face to face
+instead of passing (the velocity obstacle has no preferred side); RVO2's examples perturb the
+preferred velocities slightly, and the simulator's behaviours should do the same (seeded).
 """
 
 from __future__ import annotations
@@ -304,45 +311,58 @@ def _solve_lp(
     """
     rows = np.ones(px.shape[0], dtype=bool)
     rx, ry, fail = _lp2(px, py, dx, dy, valid, radius, optx, opty, False, rows)
-    if (fail < px.shape[1]).any():
-        rx, ry = _lp3(px, py, dx, dy, valid, n_static, fail, radius, rx, ry)
+    bad = np.flatnonzero(fail < px.shape[1])
+    if bad.size:
+        # Only the infeasible rows go on; every row's arithmetic is its own either way.
+        sub = [a[bad] for a in (px, py, dx, dy, valid)]
+        bx, by = _lp3(*sub, n_static, fail[bad], radius[bad], rx[bad], ry[bad])
+        rx, ry = rx.copy(), ry.copy()
+        rx[bad], ry[bad] = bx, by
     return rx, ry
 
 
-def _lp1(k, px, py, dx, dy, valid, radius, optx, opty, direction_opt):
-    """RVO2 linearProgram1 on line k of every row, bounded by the row's valid lines before k.
+def _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt):
+    """RVO2 linearProgram1 on every line of every row, each bounded by the valid lines before it.
 
-    Returns ok (M,) and the optimum on line k (x, y), meaningful where ok.
+    LP1's feasible interval on a line depends on the lines alone, not on the running result of
+    LP2, so all of them are computed in one (M, L, L) pass. The scan over the earlier lines is a
+    masked min/max (exact); tLeft only grows and tRight only shrinks, so one final check equals
+    RVO2's early exit.
+
+    Returns ok (M, L) and the optimum on each line (x, y) (M, L), meaningful where ok.
     """
-    pkx, pky, dkx, dky = px[:, k], py[:, k], dx[:, k], dy[:, k]
-    dot = pkx * dkx + pky * dky
-    disc = dot * dot + radius * radius - (pkx * pkx + pky * pky)
+    n_lines = px.shape[1]
+    dot = px * dx + py * dy
+    disc = dot * dot + (radius * radius)[:, None] - (px * px + py * py)
     ok = disc >= 0.0
     sq = np.sqrt(np.where(ok, disc, 0.0))
     t_left = -dot - sq
     t_right = -dot + sq
-    if k > 0:
-        qx, qy, ex, ey, v = px[:, :k], py[:, :k], dx[:, :k], dy[:, :k], valid[:, :k]
-        denom = dkx[:, None] * ey - dky[:, None] * ex
-        numer = ex * (pky[:, None] - qy) - ey * (pkx[:, None] - qx)
-        par = np.abs(denom) <= _PARALLEL_EPS
-        ok &= ~np.any(v & par & (numer < 0.0), axis=1)
-        t = numer / np.where(par, 1.0, denom)
-        bounds_right = denom >= 0.0
-        t_right = np.minimum(t_right, np.min(np.where(v & ~par & bounds_right, t, np.inf), axis=1))
-        t_left = np.maximum(t_left, np.max(np.where(v & ~par & ~bounds_right, t, -np.inf), axis=1))
-        # tLeft only grows and tRight only shrinks, so one final check equals RVO2's early exit.
-        ok &= ~(t_left > t_right)
+    # [row, k, m]: line m bounding line k; only m < k counts.
+    denom = dx[:, :, None] * dy[:, None, :] - dy[:, :, None] * dx[:, None, :]
+    numer = dx[:, None, :] * (py[:, :, None] - py[:, None, :]) - dy[:, None, :] * (px[:, :, None] - px[:, None, :])
+    before = valid[:, None, :] & np.tri(n_lines, n_lines, -1, dtype=bool)[None]
+    par = np.abs(denom) <= _PARALLEL_EPS
+    ok &= ~np.any(before & par & (numer < 0.0), axis=2)
+    t = numer / np.where(par, 1.0, denom)
+    bounding = before & ~par
+    bounds_right = denom >= 0.0
+    t_right = np.minimum(t_right, np.where(bounding & bounds_right, t, np.inf).min(axis=2, initial=np.inf))
+    t_left = np.maximum(t_left, np.where(bounding & ~bounds_right, t, -np.inf).max(axis=2, initial=-np.inf))
+    ok &= ~(t_left > t_right)
     if direction_opt:
-        t = np.where(optx * dkx + opty * dky > 0.0, t_right, t_left)
+        t = np.where(optx[:, None] * dx + opty[:, None] * dy > 0.0, t_right, t_left)
     else:
-        t = dkx * (optx - pkx) + dky * (opty - pky)
+        t = dx * (optx[:, None] - px) + dy * (opty[:, None] - py)
         t = np.where(t < t_left, t_left, np.where(t > t_right, t_right, t))
-    return ok, pkx + t * dkx, pky + t * dky
+    return ok, px + t * dx, py + t * dy
 
 
 def _lp2(px, py, dx, dy, valid, radius, optx, opty, direction_opt, rows):
     """RVO2 linearProgram2 for the rows in ``rows``.
+
+    The result only changes at a violated line, so instead of visiting every line each row
+    jumps to its next violated one; the Python loop runs once per violation of the worst row.
 
     Returns the result (x, y) and, per row, the first line whose LP1 failed (L when none).
     """
@@ -356,58 +376,73 @@ def _lp2(px, py, dx, dy, valid, radius, optx, opty, direction_opt, rows):
         rx = np.where(too_fast, (optx / norm) * radius, optx)
         ry = np.where(too_fast, (opty / norm) * radius, opty)
     fail = np.full(m, n_lines)
-    alive = rows.copy()
-    for k in range(n_lines):
-        viol = alive & valid[:, k] & ((dx[:, k] * (py[:, k] - ry) - dy[:, k] * (px[:, k] - rx)) > 0.0)
-        if not viol.any():
-            continue
-        ok, x, y = _lp1(k, px, py, dx, dy, valid, radius, optx, opty, direction_opt)
-        upd = viol & ok
-        rx = np.where(upd, x, rx)
-        ry = np.where(upd, y, ry)
-        bad = viol & ~ok
-        if bad.any():
-            fail[bad] = k
-            alive &= ~bad
-    return rx, ry, fail
+    if n_lines == 0:
+        return rx, ry, fail
+    todo = valid & rows[:, None]  # lines each row has still to visit
+    cols = np.arange(n_lines)
+    at = np.arange(m)
+    lp1 = None
+    while True:
+        viol = todo & ((dx * (py - ry[:, None]) - dy * (px - rx[:, None])) > 0.0)
+        hit = viol.any(axis=1)
+        if not hit.any():
+            return rx, ry, fail
+        k = np.argmax(viol, axis=1)
+        if lp1 is None:
+            lp1 = _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt)
+        ok_k = lp1[0][at, k]
+        upd = hit & ok_k
+        rx = np.where(upd, lp1[1][at, k], rx)
+        ry = np.where(upd, lp1[2][at, k], ry)
+        bad = hit & ~ok_k
+        fail = np.where(bad, k, fail)
+        # Lines up to k are done; a failed row stops (RVO2 returns at the first failure).
+        todo &= (cols[None, :] > k[:, None]) | ~hit[:, None]
+        todo &= ~bad[:, None]
 
 
 def _lp3(px, py, dx, dy, valid, n_static, begin, radius, rx, ry):
-    """RVO2 linearProgram3 from each row's failing line ``begin``; static lines stay hard."""
+    """RVO2 linearProgram3 from each row's failing line ``begin``; static lines stay hard.
+
+    Like ``_lp2``, each row jumps to its next line violated by more than the current distance;
+    the rows of one pass may be at different lines k, so the projected lines of every agent line
+    j are built for all j and masked to j < k row by row.
+    """
     m, n_lines = px.shape
-    distance = np.zeros(m)
-    rows = begin < n_lines
     s = n_static
-    for k in range(int(begin[rows].min()), n_lines):
-        pkx, pky, dkx, dky = px[:, k], py[:, k], dx[:, k], dy[:, k]
-        viol = rows & valid[:, k] & (k >= begin) & ((dkx * (pky - ry) - dky * (pkx - rx)) > distance)
-        if not viol.any():
-            continue
-        # Project every agent line before k onto line k (their intersection, bisector direction).
-        if k > s:
-            qx, qy, ex, ey = px[:, s:k], py[:, s:k], dx[:, s:k], dy[:, s:k]
-            det_kj = dkx[:, None] * ey - dky[:, None] * ex
-            par = np.abs(det_kj) <= _PARALLEL_EPS
-            same_way = (dkx[:, None] * ex + dky[:, None] * ey) > 0.0
-            keep = valid[:, s:k] & ~(par & same_way)
-            tt = (ex * (pky[:, None] - qy) - ey * (pkx[:, None] - qx)) / np.where(par, 1.0, det_kj)
-            lpx = np.where(par, 0.5 * (pkx[:, None] + qx), pkx[:, None] + tt * dkx[:, None])
-            lpy = np.where(par, 0.5 * (pky[:, None] + qy), pky[:, None] + tt * dky[:, None])
-            gx = ex - dkx[:, None]
-            gy = ey - dky[:, None]
-            g_len = np.sqrt(gx * gx + gy * gy)
-            g_safe = np.where(keep & (g_len > 0.0), g_len, 1.0)
-            proj = _benign(lpx, lpy, gx / g_safe, gy / g_safe, keep)
-            lines = [np.concatenate([a[:, :s], b], axis=1) for a, b in zip((px, py, dx, dy, valid), proj)]
-        else:
-            lines = [a[:, :s] for a in (px, py, dx, dy, valid)]
-        nx, ny, fail = _lp2(*lines, radius, -dky, dkx, True, viol)
+    cols = np.arange(n_lines)
+    at = np.arange(m)
+    distance = np.zeros(m)
+    todo = valid & (cols[None, :] >= begin[:, None])
+    ex, ey, qx, qy = dx[:, s:], dy[:, s:], px[:, s:], py[:, s:]
+    while True:
+        viol = todo & ((dx * (py - ry[:, None]) - dy * (px - rx[:, None])) > distance[:, None])
+        hit = viol.any(axis=1)
+        if not hit.any():
+            return rx, ry
+        k = np.argmax(viol, axis=1)
+        pkx, pky, dkx, dky = px[at, k], py[at, k], dx[at, k], dy[at, k]
+        # Project every agent line j < k onto line k (their intersection, bisector direction).
+        det_kj = dkx[:, None] * ey - dky[:, None] * ex
+        par = np.abs(det_kj) <= _PARALLEL_EPS
+        same_way = (dkx[:, None] * ex + dky[:, None] * ey) > 0.0
+        keep = valid[:, s:] & (cols[None, s:] < k[:, None]) & ~(par & same_way)
+        tt = (ex * (pky[:, None] - qy) - ey * (pkx[:, None] - qx)) / np.where(par, 1.0, det_kj)
+        lpx = np.where(par, 0.5 * (pkx[:, None] + qx), pkx[:, None] + tt * dkx[:, None])
+        lpy = np.where(par, 0.5 * (pky[:, None] + qy), pky[:, None] + tt * dky[:, None])
+        gx = ex - dkx[:, None]
+        gy = ey - dky[:, None]
+        g_len = np.sqrt(gx * gx + gy * gy)
+        g_safe = np.where(keep & (g_len > 0.0), g_len, 1.0)
+        proj = _benign(lpx, lpy, gx / g_safe, gy / g_safe, keep)
+        lines = [np.concatenate([a[:, :s], b], axis=1) for a, b in zip((px, py, dx, dy, valid), proj)]
+        nx, ny, fail = _lp2(*lines, radius, -dky, dkx, True, hit)
         # A failure here is floating-point noise (RVO2): keep the previous result.
-        good = viol & (fail >= lines[0].shape[1])
+        good = hit & (fail >= n_lines)
         rx = np.where(good, nx, rx)
         ry = np.where(good, ny, ry)
-        distance = np.where(viol, dkx * (pky - ry) - dky * (pkx - rx), distance)
-    return rx, ry
+        distance = np.where(hit, dkx * (pky - ry) - dky * (pkx - rx), distance)
+        todo &= (cols[None, :] > k[:, None]) | ~hit[:, None]
 
 
 def _clip_speed(vx: np.ndarray, vy: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -164,7 +164,8 @@ def draw_participants(
         region = cfg.region
         bounds = (region.min[0], region.min[1], region.max[0], region.max[1]) if region else (0.5, 0.5, w - 0.5, h - 0.5)
         scripted = draw_scripted(stream_int(episode_seed, "scripted"), cfg, bounds, cfg.count, keep_clear)
-        pos0, _ = scripted.state(0.0)
+        # Keep-clear holds at t = 0; the warm-up before it continues each motion backwards.
+        pos0, _ = scripted.state(-scenario.episode.history_steps * scenario.episode.control_period)
         for k in range(cfg.count):
             rows["classes"].append("obstacle")
             rows["behaviours"].append("scripted")

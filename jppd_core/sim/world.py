@@ -136,7 +136,7 @@ class World:
             if not math.isfinite(self.time_limit):
                 self.time_limit = 2.5 * float(np.linalg.norm(self.route.goal - self.route.start)) + 10.0
         warmup = sc.episode.history_steps * self.dt
-        self.warmup = warmup  # [s] scripted motion and spawn times count from the warm-up start
+        self.warmup = warmup  # [s] spawn times count from the warm-up start
         keep = [(self.route.start, sc.robot.keep_clear_radius), (self.route.goal, sc.robot.keep_clear_radius)]
         self.specs: ParticipantSpecs = draw_participants(
             sc, self.episode_seed, keep, self.static_map, self.time_limit + warmup
@@ -144,6 +144,12 @@ class World:
         self._build_space()
         self.scripted = self.specs.scripted
         self.scripted_rows = np.arange(self.specs.count - self.specs.scripted_count, self.specs.count)
+        self._scripted_cache: tuple[np.ndarray, np.ndarray] | None = None
+        if self.scripted is not None:
+            # Scripted motion is a function of time only: evaluate it once on the substep grid.
+            h = self.dt / self.substeps
+            n_sub = (sc.episode.history_steps + int(math.ceil(self.time_limit / self.dt)) + 2) * self.substeps
+            self._scripted_cache = self.scripted.trajectory(-warmup + h * np.arange(n_sub))
         n = self.specs.count
         self.cycle = -sc.episode.history_steps  # warm-up cycles run before t = 0
         self.active = np.zeros(n, bool)
@@ -427,7 +433,7 @@ class World:
                 if self.specs.motion_models[i] != "scripted":
                     self.bodies[i].velocity = tuple(self.decided_velocities[i])
             if self.scripted is not None:
-                pos_s, vel_s = self.scripted.state(t_sub + self.warmup)
+                pos_s, vel_s = self._scripted_state(s)
                 for k, row in enumerate(self.scripted_rows):
                     self.bodies[row].position = tuple(pos_s[k])
                     self.bodies[row].velocity = tuple(vel_s[k])
@@ -454,6 +460,14 @@ class World:
             "executed": np.array([out.velocity[0], out.velocity[1], out.yaw_rate]),
             "rejected_non_finite": out.rejected_non_finite,
         }
+
+    def _scripted_state(self, substep: int) -> tuple[np.ndarray, np.ndarray]:
+        """Scripted obstacles' (C, 2) positions and velocities at ``substep`` of this cycle."""
+        k = (self.cycle + self.scenario.episode.history_steps) * self.substeps + substep
+        cache = self._scripted_cache
+        if cache is not None and k < cache[0].shape[0]:
+            return cache[0][k], cache[1][k]
+        return self.scripted.state(self.time + substep * self.dt / self.substeps)
 
     # ------------------------------------------------------------------------------ sensors
     def _integrate_odometry(self) -> None:
@@ -535,7 +549,7 @@ class World:
         return np.array(out, dtype=np.int64)
 
     # --------------------------------------------------------------------- snapshot / restore
-    _STATIC = ("scenario", "static_map", "_segments", "limits", "specs", "scripted")
+    _STATIC = ("scenario", "static_map", "_segments", "limits", "specs", "scripted", "_scripted_cache")
 
     def snapshot(self) -> dict[str, Any]:
         """A deep copy of every mutable part of the world (physics, schedules, streams)."""

@@ -173,7 +173,7 @@ def test_scripted_obstacles_follow_their_script() -> None:
     w = World(sc, 2)
     w.reset()
     drive(w, 30)
-    pos, _ = w.specs.scripted.state(w.time + w.warmup)
+    pos, _ = w.specs.scripted.state(w.time)
     assert np.allclose(w.participant_positions(), pos, atol=0.02)
 
 

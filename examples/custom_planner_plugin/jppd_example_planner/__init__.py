@@ -1,0 +1,1 @@
+"""An example third-party jppd plugin: the ``cautious_straight`` planner."""

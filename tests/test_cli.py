@@ -1,0 +1,86 @@
+"""The ``jppd`` command line as a user runs it."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from jppd_core.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+PLAZA = str(ROOT / "scenarios" / "plaza_crossing.yaml")
+
+
+def jppd(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "jppd_core.cli", *args], capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+
+def test_run_twice_gives_identical_episodes(tmp_path: Path) -> None:
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(["run", PLAZA, "--episodes", "2", "--seed", "0", "--out", str(a)]) == 0
+    assert main(["run", PLAZA, "--episodes", "2", "--seed", "0", "--out", str(b)]) == 0
+    assert (a / "episodes.jsonl").read_bytes() == (b / "episodes.jsonl").read_bytes()
+    rows = [json.loads(line) for line in (a / "episodes.jsonl").read_text().splitlines()]
+    assert [r["episode_seed"] for r in rows] == [0, 1]
+    for r in rows:
+        assert r["success"] + r["collision"] + r["timeout"] == 1
+        assert "latency_ms" not in r and "stages" not in r  # timings live in their own file
+    timings = [json.loads(line) for line in (a / "timings.jsonl").read_text().splitlines()]
+    assert timings[0]["stages"]["planner"]["median_ms"] >= 0
+    summary = json.loads((a / "summary.json").read_text())
+    assert summary["n_episodes"] == 2
+
+
+def test_seed_selects_episode_seeds(tmp_path: Path) -> None:
+    assert main(["run", PLAZA, "--episodes", "1", "--seed", "3", "--out", str(tmp_path)]) == 0
+    row = json.loads((tmp_path / "episodes.jsonl").read_text())
+    assert row["episode_seed"] == 600  # 200 s + e
+
+
+def test_plot_and_record_write_files(tmp_path: Path) -> None:
+    assert main(["run", PLAZA, "--episodes", "1", "--out", str(tmp_path), "--plot", "--record", "--planner", "straight"]) == 0
+    assert (tmp_path / "episode_00000.png").stat().st_size > 10_000
+    assert (tmp_path / "episode_00000.rrd").stat().st_size > 1_000
+
+
+def test_override_and_unknown_planner(tmp_path: Path) -> None:
+    r = jppd("run", PLAZA, "--planner", "strait", "--out", str(tmp_path))
+    assert r.returncode == 2
+    assert "straight" in r.stderr and "Traceback" not in r.stderr  # did you mean
+
+
+def test_malformed_scenario_exit_2_one_line_per_problem(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(
+        "name: bad\nfamily: plaza_crossing\nworld: {size: [10, -8]}\n"
+        "robot: {start: {fixed: [1, 4]}, goal: {fixed: [9, 4]}, max_speed: .nan, radius: -1}\n"
+        "episode: {control_periodd: 0.1}\n"
+    )
+    for args in (("validate", str(bad)), ("run", str(bad))):
+        r = jppd(*args)
+        assert r.returncode == 2, r.stderr
+        assert "Traceback" not in r.stderr
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert len(lines) >= 4
+        assert all(str(bad.name) in ln or ln.startswith("...") for ln in lines)
+        assert any("world.size.1" in ln for ln in lines)
+        assert any("robot.max_speed" in ln for ln in lines)
+        assert any("control_periodd" in ln and "control_period" in ln for ln in lines)
+    assert not (tmp_path / "episodes.jsonl").exists()
+
+
+def test_validate_shipped_scenarios() -> None:
+    files = sorted(str(p) for p in (ROOT / "scenarios").glob("*.yaml"))
+    r = jppd("validate", *files)
+    assert r.returncode == 0, r.stderr
+
+
+def test_plugins_lists_builtins_with_provider() -> None:
+    r = jppd("plugins", "--json")
+    assert r.returncode == 0
+    listing = json.loads(r.stdout)["components"]
+    assert listing["planner"]["orca"] == listing["planner"]["straight"]
+    assert {"ground_truth"} <= set(listing["tracker"])
+    assert {"passthrough"} <= set(listing["safety_filter"])
