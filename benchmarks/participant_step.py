@@ -39,22 +39,39 @@ def _box(x0: float, y0: float, x1: float, y1: float) -> list:
 def _scene(seed: int) -> dict:
     """Start state, radii, speeds and a pre-drawn goal schedule for robot + 16 participants."""
     rng = np.random.default_rng(seed)
+    props = [(-2.0, -2.0), (2.0, 2.0), (-2.0, 2.0), (2.0, -2.0)]  # 0.8 m x 0.6 m boxes
     segs = _box(-HALF, -HALF, HALF, HALF)
-    for cx, cy in [(-2.0, -2.0), (2.0, 2.0), (-2.0, 2.0), (2.0, -2.0)]:
+    for cx, cy in props:
         segs += _box(cx - 0.4, cy - 0.3, cx + 0.4, cy + 0.3)
-    n = N_PEOPLE + 1
-    ang = rng.uniform(0, 2 * np.pi, N_PEOPLE)
-    start = np.c_[4.0 * np.cos(ang), 4.0 * np.sin(ang)] + rng.normal(0, 0.2, (N_PEOPLE, 2))
-    pos = np.vstack([[-4.5, 0.0], start])
-    goals = rng.uniform(-4.0, 4.0, (64, N_PEOPLE, 2))
-    goals[0] = -start
+    radii = np.concatenate([[0.2], rng.uniform(0.2, 0.45, N_PEOPLE)])
+
+    def clear_of_props(p: np.ndarray, margin: float) -> bool:
+        return all(abs(p[0] - cx) > 0.4 + margin or abs(p[1] - cy) > 0.3 + margin for cx, cy in props)
+
+    # Spawns on a ring, 0.1 m apart at least; goals anywhere off the props (rejection sampling).
+    pos = [np.array([-4.5, 0.0])]
+    while len(pos) < N_PEOPLE + 1:
+        a = rng.uniform(0, 2 * np.pi)
+        p = 4.0 * np.array([np.cos(a), np.sin(a)]) + rng.normal(0, 0.2, 2)
+        r = radii[len(pos)]
+        if all(np.hypot(*(p - q)) > r + radii[k] + 0.1 for k, q in enumerate(pos)):
+            pos.append(p)
+    pos = np.array(pos)
+    goals = np.zeros((64, N_PEOPLE, 2))
+    goals[0] = -pos[1:]
+    for g in range(1, 64):
+        for i in range(N_PEOPLE):
+            p = rng.uniform(-4.0, 4.0, 2)
+            while not clear_of_props(p, 0.6):
+                p = rng.uniform(-4.0, 4.0, 2)
+            goals[g, i] = p
     return {
         "segments": np.array(segs, dtype=np.float64),
         "pos": pos,
-        "radii": np.concatenate([[0.2], rng.uniform(0.2, 0.45, N_PEOPLE)]),
+        "radii": radii,
         "speed": np.concatenate([[0.0], rng.uniform(0.4, 1.5, N_PEOPLE)]),
         "goals": goals,
-        "n": n,
+        "n": N_PEOPLE + 1,
     }
 
 
@@ -79,8 +96,6 @@ def run(model: str, steps: int, warmup: int, seed: int) -> np.ndarray:
     pos = sc["pos"].copy()
     vel = np.zeros((n, 2))
     goal_idx = np.zeros(N_PEOPLE, dtype=int)
-    resp = np.full((n, n), 0.5)
-    resp[:, 0] = 1.0  # people do not count on the robot
     visible = np.ones((n, len(segs)), dtype=bool)
     params = SocialForceParams()
     times = []
@@ -92,6 +107,9 @@ def run(model: str, steps: int, warmup: int, seed: int) -> np.ndarray:
         pref = np.zeros((n, 2))
         pref[1:] = to_goal / np.maximum(dist, 1e-9)[:, None] * np.minimum(speed[1:], dist / 0.5)[:, None]
         perc = _perception(pos, vel)
+        # Half the avoidance where the other one looks back, all of it otherwise (and the robot).
+        resp = np.where(perc.T, 0.5, 1.0)
+        resp[:, 0] = 1.0
         max_speeds = np.concatenate([[0.0], speed[1:] * 1.3])
         t0 = time.perf_counter()
         if model == "orca":

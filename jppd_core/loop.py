@@ -8,7 +8,7 @@ has a declared fallback (brake) and a counter. No decision depends on wall-clock
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -44,6 +44,7 @@ class Stack:
     guidance: Guidance
     safety_filter: SafetyFilter
     planner_name: str = "planner"
+    faults: FaultHooks = field(default_factory=FaultHooks)  # the hooks the components were given
 
     def components(self) -> dict[str, Component]:
         return {"tracker": self.tracker, "predictor": self.predictor, "planner": self.planner,
@@ -55,35 +56,40 @@ def robot_limits(scenario: config.Scenario) -> RobotLimits:
     return RobotLimits(r.kinematics, r.radius, r.max_speed, r.max_accel, r.max_yaw_rate)
 
 
+def component_context(scenario: config.Scenario, extras: dict[str, Any] | None = None) -> ComponentContext:
+    """The context every component of ``scenario`` is built with (control period, limits, ...)."""
+    ep = scenario.episode
+    return ComponentContext(
+        control_period=ep.control_period, horizon_steps=ep.horizon_steps,
+        history_steps=ep.history_steps, robot=robot_limits(scenario),
+        rng=np.random.default_rng(0), extras=dict(extras or {}),
+    )
+
+
 def build_stack(
     scenario: config.Scenario,
     registry: Any,
     faults: FaultHooks | None = None,
     overrides: dict[str, config.ComponentSpec] | None = None,
 ) -> Stack:
-    """Create the scenario's components through the registry (guidance first: planners get it)."""
+    """Create the scenario's components through the registry (guidance first: planners get it).
+
+    Every component receives ``extras["faults"]`` (the fault hooks); planners and filters also
+    get ``extras["guidance"]``, the scenario's guidance instance.
+    """
     specs = {k: getattr(scenario.stack, k) for k in ("tracker", "predictor", "planner", "guidance", "safety_filter")}
     specs.update(overrides or {})
-    ep = scenario.episode
-    limits = robot_limits(scenario)
-
-    def context(kind: str, extras: dict[str, Any]) -> ComponentContext:
-        return ComponentContext(
-            control_period=ep.control_period, horizon_steps=ep.horizon_steps,
-            history_steps=ep.history_steps, robot=limits,
-            rng=np.random.default_rng(0), extras=extras,
-        )
-
     hooks = faults or FaultHooks()
-    guidance = registry.create("guidance", specs["guidance"], context("guidance", {"faults": hooks}))
+    guidance = registry.create("guidance", specs["guidance"], component_context(scenario, {"faults": hooks}))
     shared = {"faults": hooks, "guidance": guidance}
     return Stack(
-        tracker=registry.create("tracker", specs["tracker"], context("tracker", shared)),
-        predictor=registry.create("predictor", specs["predictor"], context("predictor", shared)),
-        planner=registry.create("planner", specs["planner"], context("planner", shared)),
+        tracker=registry.create("tracker", specs["tracker"], component_context(scenario, shared)),
+        predictor=registry.create("predictor", specs["predictor"], component_context(scenario, shared)),
+        planner=registry.create("planner", specs["planner"], component_context(scenario, shared)),
         guidance=guidance,
-        safety_filter=registry.create("safety_filter", specs["safety_filter"], context("safety_filter", shared)),
+        safety_filter=registry.create("safety_filter", specs["safety_filter"], component_context(scenario, shared)),
         planner_name=specs["planner"].type,
+        faults=hooks,
     )
 
 
@@ -124,7 +130,7 @@ class ClosedLoop:
     Args:
         scenario: the validated scenario.
         stack: the components (``build_stack``).
-        faults: fault injection hooks (default: none).
+        faults: fault injection hooks (default: the stack's, which its components were given).
         compute_twin: also simulate the counterfactual twin (needed by the participant metrics).
         keep_predictions: record forecasts for closed-loop ADE/FDE.
     """
@@ -133,7 +139,7 @@ class ClosedLoop:
                  compute_twin: bool = True, keep_predictions: bool = True):
         self.scenario = scenario
         self.stack = stack
-        self.faults = faults or FaultHooks()
+        self.faults = faults or stack.faults
         self.compute_twin = compute_twin
         self.keep_predictions = keep_predictions
         self.world: World | None = None

@@ -38,7 +38,7 @@ from pydantic import BaseModel, ValidationError
 from jppd_core import hookspecs
 from jppd_core.config import ComponentSpec
 from jppd_core.errors import JppdError, RegistryError
-from jppd_core.hookspecs import HOOK_FOR_KIND, KIND_FOR_HOOK, NAME_PATTERN, ComponentInfo
+from jppd_core.hookspecs import HOOK_FOR_KIND, KIND_FOR_HOOK, ComponentInfo
 from jppd_core.interfaces import BASE_CLASSES, COMPONENT_KINDS, Component, ComponentContext
 
 ENTRY_POINT_GROUP = "jppd"

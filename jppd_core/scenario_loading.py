@@ -188,7 +188,7 @@ class ScenarioLoader(yaml.SafeLoader):
                 raise self._refuse("a list or mapping used as a key", mark, "a plain key such as 'name:'")
             tag = getattr(event, "tag", None)
             if tag not in (None, "!") and tag not in _ALLOWED_TAGS:
-                raise self._refuse(f"tag {_short(_tag_text(tag))}", mark,
+                raise self._refuse(f"tag '{_clip(_tag_text(tag), 80)}'", mark,
                                    "a plain YAML value without tags (allowed: !!str, !!int, !!float, "
                                    "!!bool, !!null, !!seq, !!map)")
             node = super().compose_node(parent, index)
@@ -698,7 +698,7 @@ def _expected(err: dict[str, Any], parent: _Spot | None, leaf: _Spot | None, key
         kind.endswith(("_type", "_parsing", "_from_float")) or kind.startswith(("greater", "less", "finite"))
         or kind in ("model_attributes_type", "multiple_of")
     ):
-        return _describe(_Spot(leaf.tp, leaf.meta), finite=_non_finite(value) or kind == "finite_number")
+        return _describe(leaf, finite=_non_finite(value) or kind == "finite_number")
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}[kind]
         bound = next(iter(ctx.values()), "?")
@@ -729,7 +729,7 @@ def _origin(path: Sequence[Any], lines: dict[tuple[Any, ...], int], overrides: d
     """Where a key path's value came from: ``(from --set ...)`` or ``(line N)`` of its nearest key."""
     for n in range(len(path), 0, -1):
         if tuple(path[:n]) in overrides:
-            return f" (from --set {_clip(overrides[tuple(path[:n])])})"
+            return f" (from --set {_clip(overrides[tuple(path[:n])], 80)})"
     for n in range(len(path), 0, -1):
         if tuple(path[:n]) in lines:
             return f" (line {lines[tuple(path[:n])]})"
@@ -789,7 +789,7 @@ def _apply_override(data: dict[str, Any], item: str, origins: dict[tuple[Any, ..
         _Problem: a malformed override, a key the schema does not have, an index out of range, or
             a VALUE that is not safe YAML.
     """
-    where = f"--set {_clip(item)}" if isinstance(item, str) else "--set"
+    where = f"--set {_clip(item, 80)}" if isinstance(item, str) else "--set"
     if not isinstance(item, str) or "=" not in item:
         raise _Problem(where, f"{_short(item)} without '='", _OVERRIDE_FORM)
     dotted, _, raw = item.partition("=")

@@ -255,8 +255,8 @@ def make_episode(
 
     The robot starts at world (1.0, 2.0) heading 0.4 rad and drives an arc at ``robot_speed``
     [m/s] and ``robot_yaw_rate`` [rad/s]; the planning frame follows it (heading for a unicycle
-    base, goal direction for a holonomic one), so it moves and turns between cycles. Participants (ids 11, 12, ...) start 1.5-4 m away with
-    seeded random velocities. With ``churn`` the last participant is detected only from step
+    base, goal direction for a holonomic one), so it moves and turns between cycles. Participants
+    (ids 11, 12, ...) start 1.5-4 m away with seeded random velocities. With ``churn`` the last participant is detected only from step
     ``steps // 3`` on and the first one is no longer detected after step ``steps - 1 - steps // 3``.
     """
     rng = np.random.default_rng(seed)

@@ -9,6 +9,7 @@ message carries ``stamp`` [s], simulation time at which it was produced.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -185,12 +186,19 @@ class StaticMap:
             polygons=tuple(frame.points_to_frame(p) for p in self.polygons),
         )
 
-    def all_segments(self) -> np.ndarray:
-        """(S', 2, 2) [m] wall segments plus every polygon edge."""
+    @functools.cached_property
+    def edges(self) -> np.ndarray:
+        """(S', 2, 2) [m] wall segments plus every polygon edge (computed once, read-only)."""
         parts = [self.segments]
         for p in self.polygons:
             parts.append(np.stack([p, np.roll(p, -1, axis=0)], axis=1))
-        return np.concatenate(parts, axis=0) if parts else np.zeros((0, 2, 2))
+        out = np.concatenate(parts, axis=0)
+        out.setflags(write=False)
+        return out
+
+    def all_segments(self) -> np.ndarray:
+        """(S', 2, 2) [m] wall segments plus every polygon edge."""
+        return self.edges
 
 
 @dataclass(frozen=True)

@@ -116,8 +116,9 @@ def test_ground_truth_histories_are_world_fixed_and_re_expressed_in_the_current_
     ctx = make_context("unicycle", history_steps=4)
     episode = make_episode(7, n_participants=3, churn=True, kinematics="unicycle")
     tracker = GroundTruthTracker(ctx)
-    for step, obs in enumerate(episode.observations):
+    for obs in episode.observations:
         tracks = tracker.update(obs)
+    step = len(episode.observations) - 1
     # step 6: participant 11 left after step 4 (dropped), participant 13 arrived at step 2
     assert tracks.ids.tolist() == [12, 13]
     assert tracks.history_valid.tolist() == [[True] * 4, [True] * 4]
@@ -281,7 +282,8 @@ def test_orca_ignores_participants_beyond_neighbour_distance() -> None:
     obs = make_observation(n_participants=3, seed=1)
     tracks = make_tracks(obs)
     near = OrcaPlanner(ctx, {"neighbour_distance": 0.1}).plan(obs, tracks, None)
-    lone = OrcaPlanner(ctx, {"neighbour_distance": 0.1}).plan(obs, make_tracks(make_observation(n_participants=1, seed=1)), None)
+    one = make_observation(n_participants=1, seed=1)
+    lone = OrcaPlanner(ctx, {"neighbour_distance": 0.1}).plan(one, make_tracks(one), None)
     pref = OrcaPlanner(ctx).preferred_velocity(obs)
     assert np.allclose(near.trajectory[0] / ctx.control_period, pref, atol=1e-6)
     assert near.diagnostics["neighbours"] == 0 and lone.command.is_finite()

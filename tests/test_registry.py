@@ -102,7 +102,8 @@ def fake_entry_points(tmp_path: Path, monkeypatch: pytest.MonkeyPatch):
 
     def install(**eps: str) -> None:
         fakes = [metadata.EntryPoint(name, value, "jppd") for name, value in eps.items()]
-        monkeypatch.setattr(registry_module, "_discover_entry_points", lambda: sorted(real + fakes, key=lambda e: e.name))
+        found = sorted(real + fakes, key=lambda e: e.name)
+        monkeypatch.setattr(registry_module, "_discover_entry_points", lambda: found)
 
     yield install
     for name in MODULES:

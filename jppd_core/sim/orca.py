@@ -87,7 +87,15 @@ def orca_velocities(
 
     Returns:
         (N, 2) [m/s] new velocities, ``|v_i| <= max_speeds[i]`` for active rows.
+
+    Raises:
+        ValueError: a non-positive horizon or period, or arrays of mismatched shapes.
     """
+    if not (time_horizon > 0.0 and dt > 0.0 and static_time_horizon > 0.0):
+        raise ValueError(
+            "orca_velocities: time_horizon, dt and static_time_horizon must be > 0 [s], got "
+            f"{time_horizon}, {dt}, {static_time_horizon}"
+        )
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
     n = pos.shape[0]
@@ -234,7 +242,8 @@ def _static_lines(
     Returns px, py, dx, dy (M, Q) and valid (M, Q); the valid ones lead each row.
     """
     m = pos.shape[0]
-    seg = np.zeros((0, 2, 2)) if segments is None else np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+    seg = np.zeros((0, 2, 2)) if segments is None else np.asarray(segments, dtype=np.float64)
+    seg = seg.reshape(-1, 2, 2)
     n_seg = seg.shape[0]
     if n_seg == 0:
         z = np.zeros((m, 0))
@@ -340,7 +349,8 @@ def _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt):
     t_right = -dot + sq
     # [row, k, m]: line m bounding line k; only m < k counts.
     denom = dx[:, :, None] * dy[:, None, :] - dy[:, :, None] * dx[:, None, :]
-    numer = dx[:, None, :] * (py[:, :, None] - py[:, None, :]) - dy[:, None, :] * (px[:, :, None] - px[:, None, :])
+    numer = (dx[:, None, :] * (py[:, :, None] - py[:, None, :])
+             - dy[:, None, :] * (px[:, :, None] - px[:, None, :]))
     before = valid[:, None, :] & np.tri(n_lines, n_lines, -1, dtype=bool)[None]
     par = np.abs(denom) <= _PARALLEL_EPS
     ok &= ~np.any(before & par & (numer < 0.0), axis=2)

@@ -20,8 +20,8 @@ by Johansson et al. (2007). Per agent i, in [m/s^2]:
   clearance and the push at contact is ``V0 / sigma``. ``grad b`` is taken with respect to ``g``.
 - ``phi_ij`` is the angle between i's desired direction and the direction to j: someone straight
   behind weighs ``lambda`` (HM1995's c = 0.5).
-- ``c_is`` is the clearance from i's disc to segment s, ``n_is`` the unit vector from the segment's
-  closest point to i.
+- ``c_is`` is the clearance from i's disc to segment s (0 when overlapping: the push saturates at
+  ``U0 / R``), ``n_is`` the unit vector from the segment's closest point to i.
 
 Integration: one explicit Euler step of length ``dt``, then the speed is clipped to the limit.
 Beyond ``cutoff`` (centre distance for agents, distance to the segment for walls), or where
@@ -92,7 +92,16 @@ def social_force_velocities(
 
     Returns:
         (N, 2) [m/s] new velocities, ``|v_i| <= max_speeds[i]`` for active rows.
+
+    Raises:
+        ValueError: a non-positive period, time constant or range, or mismatched array shapes.
     """
+    p = params
+    if not (dt > 0.0 and p.relaxation_time > 0.0 and p.agent_range > 0.0 and p.wall_range > 0.0):
+        raise ValueError(
+            "social_force_velocities: dt, relaxation_time, agent_range and wall_range must be > 0, "
+            f"got {dt}, {p.relaxation_time}, {p.agent_range}, {p.wall_range}"
+        )
     pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
     vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
     n = pos.shape[0]
@@ -108,9 +117,9 @@ def social_force_velocities(
     pos_a, vel_a, rad_a, pref_a, vmax_a = pos[rows], vel[rows], rad[rows], pref[rows], vmax[rows]
     perc_a = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows, rows)]
 
-    ax = (pref_a[:, 0] - vel_a[:, 0]) / params.relaxation_time
-    ay = (pref_a[:, 1] - vel_a[:, 1]) / params.relaxation_time
-    fx, fy = _agent_forces(pos_a, vel_a, rad_a, pref_a, perc_a, params)
+    ax = (pref_a[:, 0] - vel_a[:, 0]) / p.relaxation_time
+    ay = (pref_a[:, 1] - vel_a[:, 1]) / p.relaxation_time
+    fx, fy = _agent_forces(pos_a, vel_a, rad_a, pref_a, perc_a, p)
     ax, ay = ax + fx, ay + fy
     if segments is not None and len(segments):
         seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
@@ -119,7 +128,7 @@ def social_force_velocities(
             if segment_visible is None
             else np.asarray(segment_visible, dtype=bool).reshape(n, -1)[rows]
         )
-        wx, wy = _wall_forces(pos_a, rad_a, seg, vis, params)
+        wx, wy = _wall_forces(pos_a, rad_a, seg, vis, p)
         ax, ay = ax + wx, ay + wy
 
     vx = vel_a[:, 0] + dt * ax
@@ -197,7 +206,10 @@ def _wall_forces(pos, rad, seg, vis, p: SocialForceParams):
     # An agent centred exactly on a segment has no side to be pushed to.
     use = vis & (d < p.cutoff) & (d > _TINY)
     d_safe = np.where(use, d, 1.0)
-    mag = (p.wall_strength / p.wall_range) * np.exp(-np.where(use, d - rad[:, None], 1.0) / p.wall_range)
+    # The push saturates at contact (as the agent term does at b = 0), so a deep overlap cannot
+    # overflow the exponential.
+    clearance = np.where(use, np.maximum(d - rad[:, None], 0.0), 1.0)
+    mag = (p.wall_strength / p.wall_range) * np.exp(-clearance / p.wall_range)
     fx = np.where(use, mag * (nx / d_safe), 0.0)
     fy = np.where(use, mag * (ny / d_safe), 0.0)
     return fx.sum(axis=1), fy.sum(axis=1)

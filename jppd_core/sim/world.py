@@ -48,6 +48,7 @@ MASS = {"pedestrian": 70.0, "cart": 120.0, "wheelchair": 110.0, "obstacle": 80.0
 ROBOT_MASS = 60.0
 PROXIMITY_AWARENESS_M = 0.5  # people notice someone this close (edge to edge) outside their view
 GOAL_REACHED_M = 0.3
+PERSONAL_SPACE_M = 0.05  # [m] added to every radius in the participants' avoidance
 ROBOT_RESPONSIBILITY = 0.5  # participants expect the robot to do its half, as with each other
 STANDING_SPEED = 0.1  # [m/s] below this the robot is seen as standing
 
@@ -355,6 +356,9 @@ class World:
         pos = np.concatenate([self.robot_position[None], self.participant_positions()])
         vel = np.concatenate([self.robot_velocity[None], self.participant_velocities()])
         radii = np.concatenate([[self.scenario.robot.radius], sp.radii])
+        # People keep a little personal space: avoidance uses padded radii, physics the true ones
+        # (ORCA puts velocities on the velocity-obstacle boundary, i.e. exactly grazing).
+        padded = radii + PERSONAL_SPACE_M
         for i in range(sp.count):
             speed = float(np.linalg.norm(vel[i + 1]))
             if speed > 0.05:
@@ -382,12 +386,12 @@ class World:
         new = vel.copy()
         pc = self.scenario.participants
         if orca_rows.any():
-            v = orca_velocities(pos, vel, radii, pref, max_speeds, perceives, responsibility,
+            v = orca_velocities(pos, vel, padded, pref, max_speeds, perceives, responsibility,
                                 pc.time_horizon_s, self.dt, segments=self._segments,
                                 max_neighbours=pc.max_neighbours, active=present)
             new[orca_rows] = v[orca_rows]
         if sf_rows.any():
-            v = social_force_velocities(pos, vel, radii, pref, max_speeds, perceives, self.dt,
+            v = social_force_velocities(pos, vel, padded, pref, max_speeds, perceives, self.dt,
                                         segments=self._segments, active=present)
             new[sf_rows] = v[sf_rows]
         self.decided_velocities = new[1:]

@@ -91,7 +91,7 @@ class GroundTruthTracker(Tracker):
         positions = frame.points_to_world(det.positions[ok])
         velocities = frame.vectors_to_world(det.velocities[ok])
         radii = det.radii[ok]
-        classes = [c for c, keep in zip(det.classes, ok) if keep] if det.classes else ["unknown"] * len(ids)
+        classes = [c for c, keep in zip(det.classes, ok, strict=True) if keep] if det.classes else ["unknown"] * len(ids)
         history: dict[int, deque[np.ndarray]] = {}
         current: dict[int, tuple[np.ndarray, np.ndarray, float, str]] = {}
         for i, pid in enumerate(ids.tolist()):

@@ -6,7 +6,7 @@ Parameters (``stack.planner.params``):
 |---|---|---|---|---|
 | ``time_horizon`` | float > 0 | 2.0 | s | horizon of the velocity obstacles of tracked participants |
 | ``static_time_horizon`` | float > 0 | 1.0 | s | the robot may not reach a wall or prop sooner than this |
-| ``responsibility`` | float in [0, 1] | 0.5 | - | share of each avoidance the robot takes (0.5 reciprocal, 1.0 assumes nobody yields) |
+| ``responsibility`` | float in [0, 1] | 0.5 | - | robot's share of each avoidance (1.0: nobody else yields) |
 | ``neighbour_distance`` | float > 0 | 5.0 | m | participants and static edges farther than this are ignored |
 | ``max_neighbours`` | int >= 1 | 10 | - | nearest participants taken into account |
 | ``radius_margin`` | float >= 0 | 0.05 | m | added to the robot radius |

@@ -327,7 +327,9 @@ def test_unperceived_agent_equals_far_away_agent_bit_for_bit(seed, max_neighbour
     for _ in range(30):  # stays identical along a whole rollout
         outs = []
         for p, v in (state_far, state_near):
-            outs.append(orca_velocities(p, v, rad, pref, vmax, perc, resp, TAU, DT, segs, vis, max_neighbours=kn))
+            outs.append(
+                orca_velocities(p, v, rad, pref, vmax, perc, resp, TAU, DT, segs, vis, max_neighbours=kn)
+            )
         assert np.array_equal(outs[0], outs[1])
         state_far = (state_far[0] + outs[0] * DT, outs[0])
         state_near = (state_near[0] + outs[1] * DT, outs[1])
@@ -408,3 +410,12 @@ def test_orca_velocities_match_scalar_reference():
             if sp > vmax[i]:  # the package also clips onto the speed limit
                 ref = (ref[0] * vmax[i] / sp, ref[1] * vmax[i] / sp)
             assert np.allclose(out[i], ref, rtol=0.0, atol=1e-9), (i, out[i], ref)
+
+
+def test_non_positive_horizon_is_rejected():
+    args = (np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), np.zeros((1, 2)), np.ones(1),
+            np.zeros((1, 1), bool), np.ones((1, 1)))
+    with pytest.raises(ValueError, match="time_horizon"):
+        orca_velocities(*args, 0.0, DT)
+    with pytest.raises(ValueError, match="dt"):
+        orca_velocities(*args, TAU, 0.0)

@@ -219,3 +219,11 @@ def test_agent_force_is_minus_gradient_of_the_elliptical_potential():
         assert np.allclose(force, -np.array(grad), rtol=1e-4, atol=1e-6)
         checked += 1
     assert checked > 100
+
+
+def test_non_positive_period_is_rejected():
+    args = (np.zeros((1, 2)), np.zeros((1, 2)), np.ones(1), np.zeros((1, 2)), np.ones(1), np.zeros((1, 1), bool))
+    with pytest.raises(ValueError, match="dt"):
+        social_force_velocities(*args, 0.0)
+    with pytest.raises(ValueError, match="relaxation_time"):
+        social_force_velocities(*args, DT, params=SocialForceParams(relaxation_time=0.0))

@@ -44,5 +44,9 @@ class CautiousStraightPlanner(Planner):
 
 @hookimpl
 def jppd_register_planners():
-    return [ComponentInfo("cautious_straight", "planner", lambda params, context: CautiousStraightPlanner(context, params),
-                          "Straight to the goal; stops while any track is within stop_distance.", CautiousStraightParams)]
+    return [
+        ComponentInfo(
+            "cautious_straight", "planner", lambda params, context: CautiousStraightPlanner(context, params),
+            "Straight to the goal; stops while any track is within stop_distance.", CautiousStraightParams,
+        )
+    ]
