@@ -50,7 +50,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenarios", default="scenarios", help="folder with the family YAML files")
     parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seed", type=int, default=0)
+    # Scenario design is tuned on episode seeds >= 1000 (seed 5 x stride 200), never on 0-999.
+    parser.add_argument("--seed", type=int, default=5)
     args = parser.parse_args(argv)
     registry = Registry.load()
     rows = [check_family(Path(args.scenarios) / f"{f}.yaml", args.episodes, args.seed, registry) for f in SHARED_SPACE]

@@ -695,7 +695,8 @@ def _expected(err: dict[str, Any], parent: _Spot | None, leaf: _Spot | None, key
     if kind == "too_long":
         return f"a list of at most {_count(ctx.get('max_length', 0), 'item')}"
     if leaf is not None and leaf.tp is not Any and (
-        kind.endswith(("_type", "_parsing", "_from_float")) or kind.startswith(("greater", "less", "finite"))
+        kind.endswith(("_type", "_parsing", "_from_float", "_parsing_size"))
+        or kind.startswith(("greater", "less", "finite"))
         or kind in ("model_attributes_type", "multiple_of")
     ):
         return _describe(leaf, finite=_non_finite(value) or kind == "finite_number")

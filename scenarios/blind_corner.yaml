@@ -30,23 +30,24 @@ participants:
   populations:
     - name: from_side_west
       class: pedestrian
-      count: 3
+      count: 4
       behaviour: crossing
-      start: {min: [6.4, 4.5], max: [7.6, 9.5]}
+      start: {min: [6.4, 3.5], max: [7.6, 8.0]}
       waypoints: [[7.0, 1.3]]
       goal: {min: [0.3, 0.5], max: [1.0, 2.0]}
-      spawn_time: [0.5, 9.0]
+      spawn_time: [0.0, 6.0]
       at_goal: leave
       inattentive_share: 0.2
     - name: from_side_east
       class: pedestrian
-      count: 2
+      count: 3
       behaviour: crossing
-      start: {min: [6.4, 4.5], max: [7.6, 9.5]}
+      start: {min: [6.4, 3.5], max: [7.6, 8.0]}
       waypoints: [[7.0, 1.3]]
       goal: {min: [13.0, 0.5], max: [13.7, 2.0]}
-      spawn_time: [0.5, 9.0]
+      spawn_time: [0.0, 6.0]
       at_goal: leave
+      inattentive_share: 0.2
     - name: micromobility
       class: wheelchair
       count: 1

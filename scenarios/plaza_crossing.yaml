@@ -22,21 +22,21 @@ participants:
   populations:
     - name: northbound_groups
       class: pedestrian
-      count: 5
+      count: 6
       behaviour: group
       group_size: [2, 3]
       start: {min: [5.0, 0.6], max: [11.0, 2.5]}
       goal: {min: [5.0, 9.8], max: [11.0, 11.4]}
       at_goal: new_goal
-      inattentive_share: 0.15
+      inattentive_share: 0.2
     - name: southbound
       class: pedestrian
-      count: 4
+      count: 5
       behaviour: crossing
       start: {min: [5.0, 9.8], max: [11.0, 11.4]}
       goal: {min: [5.0, 0.6], max: [11.0, 2.2]}
       at_goal: new_goal
-      inattentive_share: 0.15
+      inattentive_share: 0.2
     - name: strollers
       class: pedestrian
       count: 2

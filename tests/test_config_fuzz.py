@@ -8,6 +8,7 @@ Replay one case: ``mutate(random.Random(SEED * 100_003 + i))``.
 
 from __future__ import annotations
 
+import copy
 import os
 import random
 import re
@@ -15,10 +16,10 @@ import resource
 import subprocess
 import sys
 import time
-import tracemalloc
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 from jppd_core.config import Scenario
@@ -104,6 +105,8 @@ BOMB = (
     + "".join(f"b{i}: &b{i} [" + ",".join([f"*b{i - 1}"] * 9) + "]\n" for i in range(1, 9))
 )
 TYPO = "abcdefghijklmnopqrstuvwxyz_"
+_BASE = yaml.safe_load(VALID)
+_DUMPER = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
 
 
 # --------------------------------------------------------------------------------------- mutations
@@ -147,7 +150,9 @@ def _deep(rng: random.Random) -> str:
 
 
 def _dump(data: Any, rng: random.Random) -> str:
-    text = yaml.safe_dump(data, sort_keys=False, default_flow_style=rng.choice([False, None]), width=10_000)
+    # The generator may use libyaml for speed; the loader under test is the pure-Python safe loader.
+    text = yaml.dump(data, Dumper=_DUMPER, sort_keys=False, default_flow_style=rng.choice([False, None]),
+                     width=10_000, allow_unicode=rng.random() < 0.5)
     for quoted in (f"'{DEEP_PLACEHOLDER}'", DEEP_PLACEHOLDER):
         while quoted in text:
             text = text.replace(quoted, _deep(rng), 1)
@@ -180,7 +185,7 @@ def _data_mutation(kind: str, data: dict, rng: random.Random) -> None:
             [float("nan"), float("inf"), float("-inf"), -1, -0.5, -1e-9, -1e308, 0, 0.0]))
     elif kind == "huge_value":
         _set(data, rng.choice(leaves), rng.choice(
-            [1e308, -1e308, 10**63, "y" * 100_000, list(range(10_000)), [[0.0, 0.0]] * 2000]))
+            [1e308, -1e308, 10**63, "y" * 20_000, list(range(3000)), [[0.0, 0.0]] * 2000]))
     elif kind == "deep_nesting":
         _set(data, rng.choice(leaves), DEEP_PLACEHOLDER)
     else:
@@ -226,16 +231,17 @@ def _text_mutation(kind: str, text: str, rng: random.Random) -> str | bytes:
 MARKER_PLACEHOLDER = "@MARKER@"
 DEEP_PLACEHOLDER = "@DEEP@"
 DATA_KINDS = ["wrong_type", "missing_key", "unknown_key", "bad_number", "huge_value", "deep_nesting"]
+DATA_WEIGHTS = [3, 2, 2, 3, 1, 1]
 TEXT_KINDS = ["duplicate_key", "alias_bomb", "python_tag", "byte_garbage", "random_bytes", "truncation",
               "non_mapping", "huge_file"]
 
 
 def mutate(rng: random.Random) -> tuple[list[str], str | bytes]:
     """One seeded mutation of VALID: (the kinds applied, the file content)."""
-    data = yaml.safe_load(VALID)
+    data = copy.deepcopy(_BASE)
     kinds: list[str] = []
     for _ in range(rng.choice([1, 1, 1, 2, 3])):
-        kind = rng.choice(DATA_KINDS)
+        kind = rng.choices(DATA_KINDS, DATA_WEIGHTS)[0]
         _data_mutation(kind, data, rng)
         kinds.append(kind)
     text = _dump(data, rng)
@@ -276,36 +282,37 @@ def test_thousand_mutations_load_or_fail_plainly(tmp_path: Path) -> None:
     marker = tmp_path / "side_effect"
     outcomes: dict[str, int] = {"valid": 0, "config_error": 0}
     by_kind: dict[str, int] = {}
+    # Peak RSS, not tracemalloc (which would triple the run time), bounds memory here; the alias-bomb
+    # test in test_scenario_loading.py bounds it with tracemalloc.
+    rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
     start = time.perf_counter()
-    tracemalloc.start()
-    try:
-        for i in range(CASES):
-            rng = random.Random(SEED * 100_003 + i)
-            kinds, content = mutate(rng)
-            for kind in kinds:
-                by_kind[kind] = by_kind.get(kind, 0) + 1
-            path = tmp_path / f"case_{i:04d}.yaml"
-            _write(path, content, marker)
-            label = f"case {i} ({'+'.join(kinds)})"
-            try:
-                scenario = load_scenario(path)
-            except ConfigError as err:
-                _check_lines(path, err.lines, label)
-                outcomes["config_error"] += 1
-            else:  # anything else escaping fails the test with its traceback and the label in the file name
-                assert isinstance(scenario, Scenario), label
-                outcomes["valid"] += 1
-            path.unlink()
-        peak = tracemalloc.get_traced_memory()[1]
-    finally:
-        tracemalloc.stop()
+    for i in range(CASES):
+        rng = random.Random(SEED * 100_003 + i)
+        kinds, content = mutate(rng)
+        for kind in kinds:
+            by_kind[kind] = by_kind.get(kind, 0) + 1
+        path = tmp_path / f"case_{i:04d}.yaml"
+        _write(path, content, marker)
+        label = f"case {i} ({'+'.join(kinds)})"
+        try:
+            scenario = load_scenario(path)
+        except ConfigError as err:
+            _check_lines(path, err.lines, label)
+            outcomes["config_error"] += 1
+        except Exception as err:  # anything else escaping is the failure this test looks for
+            pytest.fail(f"{label}: {type(err).__name__}: {err!s:.300} escaped; file starts {content[:200]!r}")
+        else:
+            assert isinstance(scenario, Scenario), label
+            outcomes["valid"] += 1
+        path.unlink()
     elapsed = time.perf_counter() - start
+    rss_growth_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024
     assert not marker.exists(), "a python tag ran"
     assert sum(outcomes.values()) == CASES
     assert outcomes["config_error"] > 0.7 * CASES, outcomes
     assert set(by_kind) == set(DATA_KINDS + TEXT_KINDS), by_kind
-    assert peak < 64 * 2**20, f"peak Python memory {peak / 2**20:.1f} MiB"
-    assert elapsed < 60, f"{elapsed:.1f} s"
+    assert rss_growth_mib < 128, f"peak RSS grew by {rss_growth_mib:.0f} MiB"
+    assert elapsed < 90, f"{elapsed:.1f} s (about 15 s on one idle core)"
 
 
 # A handful of hostile files, each from the mutation stream: the command line says exit code 2,

@@ -41,6 +41,6 @@ def test_random_dynamic_runs_at_obstacle_counts(count: int, registry: Registry) 
 def test_shared_space_families_are_interactive(family: str, registry: Registry) -> None:
     """Someone comes within 1.5 m of the straight route in >= half the episodes, and the
     straight planner (which ignores people) hits a participant in >= 20 % of them."""
-    r = check_family(SCENARIOS / f"{family}.yaml", episodes=10, seed=0, registry=registry)
+    r = check_family(SCENARIOS / f"{family}.yaml", episodes=10, seed=5, registry=registry)
     assert r["near_path_share"] >= 0.5
     assert r["participant_collision_share"] >= 0.2

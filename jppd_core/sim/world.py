@@ -49,6 +49,8 @@ ROBOT_MASS = 60.0
 PROXIMITY_AWARENESS_M = 0.5  # people notice someone this close (edge to edge) outside their view
 GOAL_REACHED_M = 0.3
 PERSONAL_SPACE_M = 0.05  # [m] added to every radius in the participants' avoidance
+JITTER_MPS = {"pedestrian": 0.05, "cart": 0.01, "wheelchair": 0.01}  # preferred-velocity jitter std
+ACCEL_LIMIT_MPS2 = {"cart": 1.0, "wheelchair": 1.2}  # pedestrians change velocity freely
 ROBOT_RESPONSIBILITY = 0.5  # participants expect the robot to do its half, as with each other
 STANDING_SPEED = 0.1  # [m/s] below this the robot is seen as standing
 
@@ -157,6 +159,13 @@ class World:
         self.left = np.zeros(n, bool)
         self.goal_index = np.zeros(n, int)
         self.headings = np.zeros(n)
+        self.target_headings = np.zeros(n)
+        cycles = sc.episode.history_steps + int(math.ceil(self.time_limit / self.dt)) + 2
+        self.jitter = np.zeros((cycles, n, 2))
+        for i in range(n):
+            std = JITTER_MPS.get(self.specs.classes[i], 0.0)
+            self.jitter[:, i] = std * stream(self.episode_seed, f"participant/{i}/jitter").standard_normal((cycles, 2))
+        self.accel_limits = np.array([ACCEL_LIMIT_MPS2.get(c, np.inf) for c in self.specs.classes])
         self.decided_velocities = np.zeros((n, 2))
         self.robot_present = False
         self.robot_parked = robot_parked
@@ -292,10 +301,13 @@ class World:
                 in_range[0] = False
             if not in_range.any():
                 continue
-            head = self.headings[i]
-            ang = np.arctan2(offsets[:, 1], offsets[:, 0]) - head
-            ang = np.abs((ang + np.pi) % (2 * np.pi) - np.pi)
-            in_view = (ang <= sp.fov[i] / 2) | (edge <= PROXIMITY_AWARENESS_M)
+            # In view of where one walks or where one is about to turn (the next target), so a
+            # turn toward a new goal does not walk blindly into someone behind.
+            bearing = np.arctan2(offsets[:, 1], offsets[:, 0])
+            in_view = edge <= PROXIMITY_AWARENESS_M
+            for head in (self.headings[i], self.target_headings[i]):
+                ang = np.abs((bearing - head + np.pi) % (2 * np.pi) - np.pi)
+                in_view |= ang <= sp.fov[i] / 2
             cand = np.flatnonzero(in_range & in_view)
             if len(cand):
                 seen = lidar_model.visible(me, pos[cand], radii[cand], edges, discs)
@@ -360,14 +372,17 @@ class World:
         # (ORCA puts velocities on the velocity-obstacle boundary, i.e. exactly grazing).
         padded = radii + PERSONAL_SPACE_M
         for i in range(sp.count):
-            speed = float(np.linalg.norm(vel[i + 1]))
-            if speed > 0.05:
-                self.headings[i] = math.atan2(vel[i + 1, 1], vel[i + 1, 0])
-            elif len(sp.goals[i]):
+            if len(sp.goals[i]):
                 g = sp.goals[i][self.goal_index[i]] - pos[i + 1]
-                self.headings[i] = math.atan2(g[1], g[0])
+                self.target_headings[i] = math.atan2(g[1], g[0])
+            speed = float(np.linalg.norm(vel[i + 1]))
+            self.headings[i] = math.atan2(vel[i + 1, 1], vel[i + 1, 0]) if speed > 0.05 else self.target_headings[i]
         perceives = self._participant_perception(pos, vel, radii)
-        pref = np.concatenate([np.zeros((1, 2)), self._preferred_velocities(pos, perceives)])
+        pref = self._preferred_velocities(pos, perceives)
+        moving = np.linalg.norm(pref, axis=1) > 0
+        # A small jitter from each participant's own schedule breaks symmetric deadlocks.
+        pref[moving] += self.jitter[self.cycle + self.scenario.episode.history_steps][moving]
+        pref = np.concatenate([np.zeros((1, 2)), pref])
         reactive = np.concatenate([[False], sp.reactive])
         responsibility = np.where(reactive[None, :] & perceives.T, 0.5, 1.0)
         # People expect a moving robot to do its half, as they do of each other; a robot that
@@ -394,8 +409,16 @@ class World:
             v = social_force_velocities(pos, vel, padded, pref, max_speeds, perceives, self.dt,
                                         segments=self._segments, active=present)
             new[sf_rows] = v[sf_rows]
-        self.decided_velocities = new[1:]
-        self.decided_velocities[~self.active] = 0.0
+        decided = new[1:]
+        # Carts and wheelchairs are heavier and smoother: their velocity changes are bounded.
+        limited = np.isfinite(self.accel_limits)
+        if limited.any():
+            dv = decided[limited] - vel[1:][limited]
+            cap = (self.accel_limits[limited] * self.dt)[:, None]
+            norm = np.linalg.norm(dv, axis=1, keepdims=True)
+            decided[limited] = vel[1:][limited] + dv * np.minimum(1.0, cap / np.maximum(norm, 1e-12))
+        decided[~self.active] = 0.0
+        self.decided_velocities = decided
 
     # ----------------------------------------------------------------------------------- step
     def step(self, command_velocity: np.ndarray, command_yaw_rate: float) -> dict[str, Any]:
@@ -553,7 +576,8 @@ class World:
         return np.array(out, dtype=np.int64)
 
     # --------------------------------------------------------------------- snapshot / restore
-    _STATIC = ("scenario", "static_map", "_segments", "limits", "specs", "scripted", "_scripted_cache")
+    _STATIC = ("scenario", "static_map", "_segments", "limits", "specs", "scripted", "_scripted_cache",
+               "jitter", "accel_limits")
 
     def snapshot(self) -> dict[str, Any]:
         """A deep copy of every mutable part of the world (physics, schedules, streams)."""
