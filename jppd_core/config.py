@@ -249,7 +249,8 @@ class Lidar(Strict):
     @model_validator(mode="after")
     def _ranges(self) -> "Lidar":
         if self.range_min >= self.range_max:
-            raise problem(f"a number below range_max ({self.range_max:g})", key="range_min", found=self.range_min)
+            expected = f"a number below range_max ({self.range_max:g})"
+            raise problem(expected, key="range_min", found=self.range_min)
         return self
 
 

@@ -55,6 +55,8 @@ _SCALAR_TAGS = {_TAG + t for t in ("str", "int", "float", "bool", "null")}
 _ALLOWED_TAGS = _SCALAR_TAGS | {_TAG + "seq", _TAG + "map"}
 _KIND_TAG = {SequenceNode: _TAG + "seq", MappingNode: _TAG + "map"}
 _PLAIN_KEY = re.compile(r"[A-Za-z0-9_\-]+")
+_Lines = dict[tuple[Any, ...], int]  # key path -> 1-based line of its value in the file
+_Origins = dict[tuple[Any, ...], str]  # key path -> the --set item that put the value there
 
 
 class _Problem(Exception):
@@ -157,10 +159,11 @@ class ScenarioLoader(yaml.SafeLoader):
         self._depth = 0
         self._nodes = 0  # nodes composed so far (aliases not counted; _check_expansion counts them)
         self._seen: dict[int, dict[tuple[str, str], Any]] = {}  # id(mapping) -> key -> mark
-        self.lines: dict[tuple[Any, ...], int] = {}  # key path -> 1-based line of its value
+        self.lines: _Lines = {}  # key path -> 1-based line of its value
 
     def _refuse(self, found: str, mark: Any, expected: str, path: Sequence[Any] | None = None) -> _Problem:
-        return _Problem(_path_text(self._path if path is None else path), f"{found} ({_mark_text(mark)})", expected)
+        where = _path_text(self._path if path is None else path)
+        return _Problem(where, f"{found} ({_mark_text(mark)})", expected)
 
     def compose_node(self, parent: Node | None, index: Any) -> Node:
         is_key = isinstance(parent, MappingNode) and index is None
@@ -217,7 +220,8 @@ class ScenarioLoader(yaml.SafeLoader):
             return
         if node.tag == _TAG + "merge":
             if not is_key:
-                raise self._refuse("'<<' as a value", mark, "'<<' only as a merge key ('<<: *defaults'), or quoted")
+                raise self._refuse("'<<' as a value", mark,
+                                   "'<<' only as a merge key ('<<: *defaults'), or quoted")
             return
         if node.tag not in _SCALAR_TAGS:
             raise self._refuse(f"tag {_tag_text(node.tag)} on a plain value", mark,
@@ -298,7 +302,8 @@ def _check_expansion(root: Node) -> None:
                                f"({_mark_text(node.start_mark)})",
                            f"at most {MAX_NODES:,} values after expanding aliases (no alias bombs)")
         if depth > MAX_DEPTH:
-            raise _Problem("", f"aliases nesting deeper than {MAX_DEPTH} levels ({_mark_text(node.start_mark)})",
+            raise _Problem("", f"aliases nesting deeper than {MAX_DEPTH} levels "
+                               f"({_mark_text(node.start_mark)})",
                            f"at most {MAX_DEPTH} levels of nested lists and mappings")
         done[id(node)] = (size, depth)
 
@@ -317,7 +322,8 @@ def _yaml_error(err: yaml.YAMLError, text: str) -> _Problem:
         if "duplicate anchor" in str(err.context):
             name = re.search(r"anchor '([^']*)'", str(err.context))
             first = f", the first at {_mark_text(err.context_mark)}" if err.context_mark else ""
-            return _Problem(_mark_text(mark), f"a second anchor &{_clip(name.group(1) if name else '?')}{first}",
+            anchor = _clip(name.group(1) if name else "?")
+            return _Problem(_mark_text(mark), f"a second anchor &{anchor}{first}",
                             "each anchor name (&name) once per file")
         what = err.problem or err.context or "a syntax error"
         if err.context and err.problem and err.context_mark is not None:
@@ -327,7 +333,7 @@ def _yaml_error(err: yaml.YAMLError, text: str) -> _Problem:
     return _Problem("", f"invalid YAML ({_clip(str(err), 160)})", "valid YAML")
 
 
-def _parse_yaml(text: str) -> tuple[Any, dict[tuple[Any, ...], int], bool]:
+def _parse_yaml(text: str) -> tuple[Any, _Lines, bool]:
     """Parse one YAML document from ``text``.
 
     Returns:
@@ -378,7 +384,8 @@ def _read_text(name: str) -> str:
         with open(name, "rb") as fh:
             raw = fh.read(MAX_FILE_BYTES + 1)  # the file may grow after stat
     except OSError as err:
-        raise _Problem("", f"a file that cannot be read ({err.strerror or err})", "a readable scenario file") from None
+        raise _Problem("", f"a file that cannot be read ({err.strerror or err})",
+                       "a readable scenario file") from None
     if len(raw) > MAX_FILE_BYTES:
         raise _Problem("", f"a file of more than {MAX_FILE_BYTES:,} bytes",
                        f"a file of at most {MAX_FILE_BYTES:,} bytes (1 MiB)")
@@ -394,7 +401,7 @@ def _read_text(name: str) -> str:
 _TOP_KEYS = "name, family, world, robot, ..."
 
 
-def _load_mapping(name: str) -> tuple[dict[str, Any], dict[tuple[Any, ...], int]]:
+def _load_mapping(name: str) -> tuple[dict[str, Any], _Lines]:
     text = _read_text(name)
     data, lines, empty = _parse_yaml(text)
     if empty:
@@ -627,11 +634,11 @@ def _describe(spot: _Spot | None, *, plural: bool = False, finite: bool = False)
             return "lists" + text[len("a list"):]
     elif typing.get_origin(tp) is list:
         text = f"a list of {_describe(_spot(typing.get_args(tp)[0]), plural=True)}"
-        lengths = [(getattr(m, "min_length", None), getattr(m, "max_length", None)) for m in spot.meta]
-        lo = next((a for a, _ in lengths if a), None)
-        hi = next((b for _, b in lengths if b), None)
+        lo = next((m.min_length for m in spot.meta if getattr(m, "min_length", None)), None)
+        hi = next((m.max_length for m in spot.meta if getattr(m, "max_length", None)), None)
+        sizes = [f"at least {lo}" if lo else "", f"at most {hi}" if hi else ""]
         if lo or hi:
-            text += f" ({'at least %d' % lo if lo else ''}{', ' if lo and hi else ''}{'at most %d' % hi if hi else ''} items)"
+            text += f" ({', '.join(x for x in sizes if x)} items)"
         if plural:
             return "lists" + text[len("a list"):]
     elif typing.get_origin(tp) is dict:
@@ -647,7 +654,8 @@ def _describe(spot: _Spot | None, *, plural: bool = False, finite: bool = False)
 
 def _non_finite(value: Any) -> bool:
     try:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and not math.isfinite(float(value))
+        number = isinstance(value, (int, float)) and not isinstance(value, bool)
+        return number and not math.isfinite(float(value))
     except OverflowError:
         return True
 
@@ -701,7 +709,8 @@ def _expected(err: dict[str, Any], parent: _Spot | None, leaf: _Spot | None, key
     ):
         return _describe(leaf, finite=_non_finite(value) or kind == "finite_number")
     if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
-        op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}[kind]
+        op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}
+        op = op[kind]
         bound = next(iter(ctx.values()), "?")
         return f"a {'finite ' if _non_finite(value) else ''}number {op} {_num(bound)}"
     if kind == "finite_number":
@@ -726,7 +735,7 @@ def _found(err: dict[str, Any], key: Any) -> str:
     return _short(err.get("input"))
 
 
-def _origin(path: Sequence[Any], lines: dict[tuple[Any, ...], int], overrides: dict[tuple[Any, ...], str]) -> str:
+def _origin(path: Sequence[Any], lines: _Lines, overrides: _Origins) -> str:
     """Where a key path's value came from: ``(from --set ...)`` or ``(line N)`` of its nearest key."""
     for n in range(len(path), 0, -1):
         if tuple(path[:n]) in overrides:
@@ -746,8 +755,8 @@ def _lookup(data: Any, path: Sequence[Any]) -> Any:
     return data
 
 
-def _translate(err: dict[str, Any], data: Any, lines: dict[tuple[Any, ...], int],
-               overrides: dict[tuple[Any, ...], str]) -> _Problem:
+def _translate(err: dict[str, Any], data: Any, lines: _Lines,
+               overrides: _Origins) -> _Problem:
     loc = list(err.get("loc", ()))
     ctx = err.get("ctx") or {}
     if err["type"] == "jppd_problem" and ctx.get("key"):
@@ -783,7 +792,7 @@ def _summarise(name: str, problems: Sequence[_Problem]) -> list[str]:
 _OVERRIDE_FORM = "KEY.PATH=VALUE, e.g. robot.max_speed=1.2 or participants.populations.0.count=3"
 
 
-def _apply_override(data: dict[str, Any], item: str, origins: dict[tuple[Any, ...], str]) -> None:
+def _apply_override(data: dict[str, Any], item: str, origins: _Origins) -> None:
     """Apply one ``a.b.c=VALUE`` override to ``data`` in place, checking the path against the schema.
 
     Raises:
@@ -887,11 +896,13 @@ def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -
             the first ``MAX_PROBLEMS_SHOWN`` then ``... and N more problems``.
     """
     name = os.fspath(path)
+    if isinstance(overrides, str):  # one override given bare, not a list of one
+        overrides = [overrides]
     try:
         data, lines = _load_mapping(name)
     except _Problem as p:
         raise ConfigError([p.line(name)]) from None
-    origins: dict[tuple[Any, ...], str] = {}
+    origins: _Origins = {}
     problems: list[_Problem] = []
     for item in overrides:
         try:
@@ -908,11 +919,13 @@ def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -
             try:
                 found.append(_translate(e, data, lines, origins))
             except Exception:  # never lose a problem to a bug in the wording
-                found.append(_Problem(_path_text(e.get("loc", ())), _short(e.get("input")), str(e.get("msg"))))
+                where = _path_text(e.get("loc", ()))
+                found.append(_Problem(where, _short(e.get("input")), str(e.get("msg"))))
         raise ConfigError(_summarise(name, found)) from None
     except (RecursionError, MemoryError, ValueError, TypeError, OverflowError) as err:
-        raise ConfigError([_Problem("(top level)", f"a value the schema could not check ({type(err).__name__})",
-                                    "plain numbers, strings, lists and mappings").line(name)]) from None
+        problem = _Problem("(top level)", f"a value the schema could not check ({type(err).__name__})",
+                           "plain numbers, strings, lists and mappings")
+        raise ConfigError([problem.line(name)]) from None
 
 
 def validate_file(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> list[str]:

@@ -163,7 +163,7 @@ def _data_mutation(kind: str, data: dict, rng: random.Random) -> None:
     paths = _paths(data)
     path = rng.choice(paths)
     leaves = [p for p in paths if not isinstance(_get(data, p), (dict, list))]
-    numbers = [p for p in leaves if isinstance(_get(data, p), (int, float)) and not isinstance(_get(data, p), bool)]
+    numbers = [p for p in leaves if type(_get(data, p)) in (int, float)]
     maps = [()] + [p for p in paths if isinstance(_get(data, p), dict)]
     if kind == "wrong_type":
         _set(data, path, _random_value(rng))
@@ -201,7 +201,9 @@ def _text_mutation(kind: str, text: str, rng: random.Random) -> str | bytes:
         return "".join(lines[: i + 1] + [lines[i]] + lines[i + 1:])
     if kind == "huge_file":
         pad = MAX_FILE_BYTES + rng.randint(1, 4096)
-        return text + "# " + "p" * pad + "\n" if rng.random() < 0.5 else text + "pad: [" + "1, " * (pad // 3) + "1]\n"
+        if rng.random() < 0.5:
+            return text + "# " + "p" * pad + "\n"
+        return text + "pad: [" + "1, " * (pad // 3) + "1]\n"
     if kind == "alias_bomb":
         levels = rng.randint(5, 9)
         bomb = "".join(BOMB.splitlines(keepends=True)[:levels])
@@ -333,7 +335,8 @@ def _first_case_of(kind: str) -> tuple[int, str | bytes]:
 def test_command_line_exit_code_two_without_traceback(tmp_path: Path) -> None:
     marker = tmp_path / "side_effect"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "plugins")])}
-    code = "import sys; from jppd_core.scenario_loading import main_validate; sys.exit(main_validate(sys.argv[1:]))"
+    code = ("import sys; from jppd_core.scenario_loading import main_validate; "
+            "sys.exit(main_validate(sys.argv[1:]))")
     files = []
     for kind in CLI_KINDS:
         i, content = _first_case_of(kind)

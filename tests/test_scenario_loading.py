@@ -201,7 +201,7 @@ def _float_leaves(model: type[pydantic.BaseModel], prefix: str, data: typing.Any
         ):
             yield path, True
         elif isinstance(tp, type) and issubclass(tp, pydantic.BaseModel):
-            yield from _float_leaves(tp, path + ".", (data or {}).get(key) if isinstance(data, dict) else None)
+            yield from _float_leaves(tp, path + ".", data.get(key) if isinstance(data, dict) else None)
         elif typing.get_origin(tp) is list and isinstance(data, dict) and data.get(key):
             item = typing.get_args(tp)[0]
             if isinstance(item, type) and issubclass(item, pydantic.BaseModel):
@@ -228,7 +228,8 @@ def test_every_float_field_rejects_nan_and_inf(write, path: str, is_pair: bool, 
     value = f"[{bad}, 1.0]" if is_pair else bad
     lines = problems(scenario, [f"{path}={value}"])
     where = f"{path}.0" if is_pair else path
-    assert any(line.startswith(f"{scenario}: {where}: found ") and "finite number" in line for line in lines), lines
+    hits = [line for line in lines if line.startswith(f"{scenario}: {where}: found ") and "finite number" in line]
+    assert hits, lines
 
 
 SPEEDS_RADII_LIMITS = [
@@ -250,7 +251,8 @@ def test_negative_speeds_radii_and_limits_are_rejected(write, path: str) -> None
     is_pair = dict(FLOAT_LEAVES)[path]
     lines = problems(scenario, [f"{path}={'[-1, 1]' if is_pair else -1}"])
     where = f"{path}.0" if is_pair else path
-    assert any(line.startswith(f"{scenario}: {where}: found -1") and "expected a " in line for line in lines), lines
+    hits = [line for line in lines if line.startswith(f"{scenario}: {where}: found -1") and "expected a " in line]
+    assert hits, lines
 
 
 def test_many_problems_show_five_then_and_n_more(write) -> None:
