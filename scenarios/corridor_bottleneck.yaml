@@ -8,7 +8,7 @@ world:
   size: [20, 1.8]
   props:
     - {shape: box, min: [7.0, 0.0], max: [8.4, 0.75]}    # parked trolley
-    - {shape: disc, center: [13.0, 1.45], radius: 0.35}  # bin
+    - {shape: disc, center: [13.0, 1.5], radius: 0.28}   # bin
 robot:
   kinematics: holonomic
   radius: 0.2
