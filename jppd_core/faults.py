@@ -4,7 +4,7 @@ The loop calls each hook at its point in the control cycle; the default ``FaultH
 nothing. A fault injector (the safety layer builds one from the scenario's ``faults`` section)
 subclasses it, draws from its own streams (``fault/<name>``), and records each occurrence in
 ``occurrences`` so the metrics can count them. Components that can be forced to fail (solvers)
-ask ``force_failure(component, cycle)``; the hooks object reaches them through
+ask ``force_failure(component, stamp)``; the hooks object reaches them through
 ``ComponentContext.extras["faults"]``.
 """
 
@@ -50,6 +50,10 @@ class FaultHooks:
         """Actuation faults: e.g. delay (return a command from an earlier cycle)."""
         return command
 
-    def force_failure(self, component: str, cycle: int) -> bool:
-        """Whether ``component``'s solver must fail this cycle (forced solver failures)."""
+    def force_failure(self, component: str, stamp: float) -> bool:
+        """Whether ``component``'s solver must fail in the cycle at ``stamp`` [s] (forced failures).
+
+        ``component`` is the component kind (``"planner"``, ``"safety_filter"``); a component
+        asks at most once per cycle, and must apply its declared fallback when told to fail.
+        """
         return False

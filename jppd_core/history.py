@@ -34,6 +34,17 @@ class PredictionRecord:
 
 
 @dataclass
+class TrackRecord:
+    """One cycle's tracker output in the world frame, to score the tracker against ground truth."""
+
+    step: int  # control cycle index
+    stamp: float  # [s] Tracks.stamp (older than the cycle when the tracker froze)
+    ids: np.ndarray  # (N,) track ids (the tracker's own; ground_truth uses participant ids)
+    positions: np.ndarray  # (N, 2) [m]
+    velocities: np.ndarray  # (N, 2) [m/s]
+
+
+@dataclass
 class EpisodeHistory:
     """One episode, as recorded by the closed loop."""
 
@@ -87,6 +98,10 @@ class EpisodeHistory:
     filtered_commands: np.ndarray | None = None  # (T, 3) [m/s, m/s, rad/s]
     # the planner's trajectory of each cycle in the world frame, for recordings and figures
     planned_trajectories: list[np.ndarray] = field(default_factory=list)  # (T,) of (K, 2) [m]
+    tracker: str = "ground_truth"  # registered name of the tracker that produced ``tracks``
+    tracks: list[TrackRecord] = field(default_factory=list)  # one per cycle
+    # what the robot could see each cycle: ids of participants detected (range + line of sight)
+    visible_ids: list[np.ndarray] = field(default_factory=list)  # (T,) of (n_t,) int
 
     @property
     def steps(self) -> int:

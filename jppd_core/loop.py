@@ -15,7 +15,7 @@ import numpy as np
 
 from jppd_core import config, errors
 from jppd_core.faults import FaultHooks
-from jppd_core.history import EpisodeHistory, ParticipantTrace, PredictionRecord
+from jppd_core.history import EpisodeHistory, ParticipantTrace, PredictionRecord, TrackRecord
 from jppd_core.interfaces import (
     Component,
     ComponentContext,
@@ -44,6 +44,7 @@ class Stack:
     guidance: Guidance
     safety_filter: SafetyFilter
     planner_name: str = "planner"
+    tracker_name: str = "tracker"
     faults: FaultHooks = field(default_factory=FaultHooks)  # the hooks the components were given
 
     def components(self) -> dict[str, Component]:
@@ -89,6 +90,7 @@ def build_stack(
         guidance=guidance,
         safety_filter=registry.create("safety_filter", specs["safety_filter"], component_context(scenario, shared)),
         planner_name=specs["planner"].type,
+        tracker_name=specs["tracker"].type,
         faults=hooks,
     )
 
@@ -167,7 +169,7 @@ class ClosedLoop:
         events: list[dict[str, Any]] = []
         rec: dict[str, list] = {k: [] for k in (
             "times", "rpos", "rvel", "rhead", "ppos", "pvel", "pact", "clear", "sclear",
-            "nominal", "filtered", "executed", "status", "slack", "plans")}
+            "nominal", "filtered", "executed", "status", "slack", "plans", "tracks", "visible")}
         lat: dict[str, list[float]] = {s: [] for s in STAGES}
         predictions: list[PredictionRecord] = []
         outcome, collision_time, collision_with, at_fault = "timeout", None, None, None
@@ -228,6 +230,11 @@ class ClosedLoop:
             rec["executed"].append(facts["executed"])
             rec["status"].append(result.status)
             rec["slack"].append(float(result.slack))
+            rec["tracks"].append(TrackRecord(
+                step=len(rec["status"]) - 1, stamp=float(tracks.stamp), ids=tracks.ids.copy(),
+                positions=obs.frame.points_to_world(tracks.positions),
+                velocities=obs.frame.vectors_to_world(tracks.velocities)))
+            rec["visible"].append(obs.detections.ids.copy())
             rec["plans"].append(obs.frame.points_to_world(plan.trajectory) if plan is not None and len(plan.trajectory) else np.zeros((0, 2)))
             futures = plan.participant_futures if plan is not None and plan.participant_futures is not None else forecast
             if self.keep_predictions and futures is not None and futures.trajectories.size:
@@ -283,6 +290,7 @@ class ClosedLoop:
             latencies={k: np.array(v) for k, v in lat.items()},
             filtered_commands=np.array(rec["filtered"], dtype=float).reshape(steps, 3),
             planned_trajectories=rec["plans"],
+            tracker=self.stack.tracker_name, tracks=rec["tracks"], visible_ids=rec["visible"],
         )
 
     @staticmethod

@@ -25,7 +25,7 @@ from typing import Any, Literal, Sequence, Union
 
 import yaml
 from pydantic import BaseModel, ValidationError
-from yaml.events import AliasEvent, MappingStartEvent, ScalarEvent, SequenceStartEvent
+from yaml.events import AliasEvent, ScalarEvent
 from yaml.nodes import MappingNode, Node, ScalarNode, SequenceNode
 
 from jppd_core.config import Scenario
