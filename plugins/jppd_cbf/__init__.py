@@ -1,0 +1,1 @@
+"""jppd_cbf plugin package (work in progress)."""

@@ -1,0 +1,1 @@
+"""Hook implementations of the jppd_cbf plugin."""

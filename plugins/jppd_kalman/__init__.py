@@ -1,0 +1,1 @@
+"""jppd_kalman plugin package (work in progress)."""

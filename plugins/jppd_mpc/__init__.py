@@ -1,0 +1,1 @@
+"""jppd_mpc plugin package (work in progress)."""

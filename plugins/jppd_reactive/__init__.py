@@ -1,0 +1,1 @@
+"""jppd_reactive plugin package (work in progress)."""
