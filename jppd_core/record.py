@@ -57,6 +57,27 @@ def _collision_point(history: EpisodeHistory) -> np.ndarray | None:
     return np.array([x, y])
 
 
+YIELD_RADIUS_M = 3.0  # within this clearance of the robot ...
+YIELD_OFFSET_M = 0.3  # ... and this far from the same-time twin position: "gave way"
+
+
+def _yield_point(history: EpisodeHistory, i: int, n_states: int) -> tuple[int, float] | None:
+    """(cycle, offset [m]) where participant ``i`` was farthest from its twin while near the robot."""
+    twin = history.twin
+    if twin is None:
+        return None
+    n = min(n_states, twin.positions.shape[0])
+    both = np.asarray(history.participants.active[:n, i], bool) & np.asarray(twin.active[:n, i], bool)
+    if not both.any():
+        return None
+    p, tw = history.participants.positions[:n, i], twin.positions[:n, i]
+    near = np.linalg.norm(p - history.robot_positions[:n], axis=1) - history.robot_radius \
+        - float(history.participant_radii[i]) <= YIELD_RADIUS_M
+    offset = np.where(both & near, np.linalg.norm(p - tw, axis=1), 0.0)
+    k = int(np.argmax(offset))
+    return (k, float(offset[k])) if offset[k] >= YIELD_OFFSET_M else None
+
+
 def _circle_polyline(cx: float, cy: float, r: float, n: int = 32) -> np.ndarray:
     a = np.linspace(0.0, 2.0 * np.pi, n + 1)
     return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], axis=1)
@@ -124,6 +145,7 @@ def plot_episode(
     n_part = int(np.asarray(history.participant_radii).shape[0])
     alpha_ramp = np.linspace(0.15, 0.9, n_states)
     classes_seen: list[str] = []
+    yielders = 0
     for i in range(n_part):
         cls = history.participant_classes[i] if i < len(history.participant_classes) else "other"
         col = _class_colour(cls)
@@ -133,7 +155,15 @@ def plot_episode(
         if not act.any():
             continue
         p = _masked(trace.positions[:, i], act)
-        ax_map.plot(p[:, 0], p[:, 1], color=col, linewidth=1.0, alpha=0.55, zorder=3)
+        yielded = _yield_point(history, i, n_states)
+        # People who gave way to the robot stand out; everyone else stays in the background.
+        width, alpha = (2.2, 0.95) if yielded is not None else (1.0, 0.35)
+        ax_map.plot(p[:, 0], p[:, 1], color=col, linewidth=width, alpha=alpha, zorder=3)
+        if yielded is not None:
+            k, offset = yielded
+            ax_map.annotate(f"gave way {offset:.1f} m", tuple(p[k]), xytext=(8, 8), textcoords="offset points",
+                            fontsize=8, color=col, arrowprops={"arrowstyle": "-", "color": col, "lw": 0.8}, zorder=6)
+            yielders += 1
         idx = np.arange(0, n_states, stride)
         idx = idx[act[idx]]
         rgba = np.tile(colors.to_rgba(col), (len(idx), 1))
@@ -146,7 +176,12 @@ def plot_episode(
         if history.twin is not None:
             tw_act = np.asarray(history.twin.active[:n_states, i], dtype=bool)
             tw = _masked(history.twin.positions[:n_states, i], tw_act)
-            ax_map.plot(tw[:, 0], tw[:, 1], color=col, linewidth=1.0, linestyle="--", alpha=0.45, zorder=3)
+            ax_map.plot(tw[:, 0], tw[:, 1], color=col, linewidth=1.4 if yielded is not None else 1.0,
+                        linestyle="--", alpha=0.8 if yielded is not None else 0.3, zorder=3)
+
+    if history.twin is not None and n_part:
+        ax_map.set_title(f"{yielders} participant(s) gave way to the robot by >= {YIELD_OFFSET_M:g} m "
+                         "(solid: with the robot, dashed: counterfactual twin)", fontsize=10)
 
     # --- robot: path coloured by time, footprints every ~1 s, start, goal
     if n_states > 1:
