@@ -42,6 +42,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jppd_core.sim.agents import agent_arrays
+
 # RVO_EPSILON: below this |det| two lines count as parallel.
 _PARALLEL_EPS = 1e-5
 # A cut-off-centre offset this small has no direction of its own (coincident agents).
@@ -96,13 +98,8 @@ def orca_velocities(
             "orca_velocities: time_horizon, dt and static_time_horizon must be > 0 [s], got "
             f"{time_horizon}, {dt}, {static_time_horizon}"
         )
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
-    n = pos.shape[0]
-    rad = np.asarray(radii, dtype=np.float64).reshape(n)
-    pref = np.asarray(pref_velocities, dtype=np.float64).reshape(n, 2)
-    vmax = np.asarray(max_speeds, dtype=np.float64).reshape(n)
-    act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool).reshape(n)
+    a = agent_arrays(positions, velocities, radii, pref_velocities, max_speeds, active)
+    pos, vel, rad, pref, vmax, act, n = a.pos, a.vel, a.rad, a.pref, a.vmax, a.act, a.n
     out = vel.copy()
     if n == 0 or not act.any():
         return out

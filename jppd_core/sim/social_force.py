@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jppd_core.sim.agents import agent_arrays
+
 # Below this a direction is undefined (coincident points, the ridge of an ellipse).
 _TINY = 1e-9
 
@@ -102,13 +104,8 @@ def social_force_velocities(
             "social_force_velocities: dt, relaxation_time, agent_range and wall_range must be > 0, "
             f"got {dt}, {p.relaxation_time}, {p.agent_range}, {p.wall_range}"
         )
-    pos = np.asarray(positions, dtype=np.float64).reshape(-1, 2)
-    vel = np.asarray(velocities, dtype=np.float64).reshape(-1, 2)
-    n = pos.shape[0]
-    rad = np.asarray(radii, dtype=np.float64).reshape(n)
-    pref = np.asarray(pref_velocities, dtype=np.float64).reshape(n, 2)
-    vmax = np.asarray(max_speeds, dtype=np.float64).reshape(n)
-    act = np.ones(n, dtype=bool) if active is None else np.asarray(active, dtype=bool).reshape(n)
+    a = agent_arrays(positions, velocities, radii, pref_velocities, max_speeds, active)
+    pos, vel, rad, pref, vmax, act, n = a.pos, a.vel, a.rad, a.pref, a.vmax, a.act, a.n
     out = vel.copy()
     if n == 0 or not act.any():
         return out
