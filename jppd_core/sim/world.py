@@ -49,6 +49,7 @@ ROBOT_MASS = 60.0
 PROXIMITY_AWARENESS_M = 0.5  # people notice someone this close (edge to edge) outside their view
 GOAL_REACHED_M = 0.3
 PERSONAL_SPACE_M = 0.05  # [m] added to every radius in the participants' avoidance
+LANE_OFFSET_M = 0.5  # [m] corridor followers aim this far right of their target
 JITTER_MPS = {"pedestrian": 0.05, "cart": 0.01, "wheelchair": 0.01}  # preferred-velocity jitter std
 ACCEL_LIMIT_MPS2 = {"cart": 1.0, "wheelchair": 1.2}  # pedestrians change velocity freely
 ROBOT_RESPONSIBILITY = 0.5  # participants expect the robot to do its half, as with each other
@@ -341,6 +342,11 @@ class World:
             if self.goal_index[i] == last and sp.at_goal[i] != "new_goal":
                 speed = min(speed, d / 1.0)  # arrive gently at a final goal
             direction = to_target / max(d, 1e-9)
+            if sp.behaviours[i] == "corridor_following" and d > 1.0:
+                # Keep to the right: aim at a point beside the target (two-way corridor flow).
+                right = np.array([direction[1], -direction[0]])
+                aim = to_target + LANE_OFFSET_M * right
+                direction = aim / float(np.linalg.norm(aim))
             if sp.groups[i] >= 0:
                 mates = np.flatnonzero((sp.groups == sp.groups[i]) & perceives[i + 1, 1:])
                 if len(mates):
