@@ -24,6 +24,7 @@ import numpy as np
 from jppd_core.config import Metrics
 from jppd_core.history import EpisodeHistory, ParticipantTrace
 from jppd_core.shortest_path import path_length
+from jppd_core.tracking_metrics import TRACKING_KEYS, tracking_metrics
 
 OUTCOMES = ("success", "collision", "timeout")
 
@@ -38,6 +39,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "fallbacks", "fallbacks_total",
     "steps", "duration_s", "travelled_m",
     "pred_min_ade_m", "pred_min_fde_m", "pred_mean_ade_m", "pred_mean_fde_m",
+    *TRACKING_KEYS,  # tracker against ground truth (jppd_core/tracking_metrics.py); None for ground_truth
 )
 
 
@@ -89,6 +91,7 @@ def episode_metrics(h: EpisodeHistory, thresholds: Metrics | None = None) -> dic
     out["duration_s"] = float(h.duration) if len(h.times) else 0.0
     out["travelled_m"] = travelled
     out.update(_prediction_errors(h))
+    out.update(tracking_metrics(h))
     assert tuple(out) == METRIC_KEYS
     return _json_safe(out)
 

@@ -18,11 +18,13 @@ CONTINUOUS_KEYS: tuple[str, ...] = (
     "time_to_goal_s", "path_efficiency", "min_clearance_m", "min_static_clearance_m",
     "blockage_s", "induced_deviation_m", "travelled_m", "duration_s",
     "pred_min_ade_m", "pred_min_fde_m", "pred_mean_ade_m", "pred_mean_fde_m",
+    "tracker_pos_rmse_m", "tracker_vel_rmse_m_s", "tracker_latency_s", "tracker_missed_share",
+    "tracker_false_tracks_per_cycle",
 )
 # per-episode counts summed over the suite
 TOTAL_KEYS: tuple[str, ...] = (
     "near_misses", "hard_brakes", "filter_interventions", "filter_infeasible", "filter_brakes",
-    "fallbacks_total", "induced_deviation_count", "steps",
+    "fallbacks_total", "induced_deviation_count", "steps", "tracker_id_switches",
 )
 PER_100_KEYS: tuple[str, ...] = ("near_misses", "hard_brakes")
 
