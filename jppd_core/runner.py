@@ -91,7 +91,11 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
                  planner: str | None = None, record: bool = False, plot: bool = False,
                  progress: bool = True) -> RunResult:
     """Build the stack (optionally with another planner), run, and write everything to ``out``."""
-    overrides = {"planner": config.ComponentSpec(type=planner)} if planner else None
+    overrides = None
+    if planner:
+        # The scenario's planner params apply when it names the same planner (--set can tune it).
+        same = scenario.stack.planner.type == planner
+        overrides = {"planner": config.ComponentSpec(type=planner, params=scenario.stack.planner.params if same else {})}
     stack = build_stack(scenario, registry, overrides=overrides)
 
     def side_files(e: int, history: EpisodeHistory, _: dict) -> None:
