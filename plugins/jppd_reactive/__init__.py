@@ -1,1 +1,1 @@
-"""jppd_reactive plugin package (work in progress)."""
+"""jppd_reactive: the reactive baseline planners ``dwa`` and ``vo``."""
