@@ -1,1 +1,1 @@
-"""jppd_cbf plugin package (work in progress)."""
+"""jppd_cbf: the ``cbf_qp`` control-barrier-function safety filter (OSQP)."""

@@ -1,0 +1,113 @@
+"""Latency of the ``cbf_qp`` filter per control cycle, 12 participants (median and p99).
+
+Scene: a 10 m x 10 m walled arena (4 wall segments) with a disc prop, 12 participants (radii
+0.2-0.35 m) walking straight at 0.5-1.4 m/s and bouncing off the walls, and the robot (holonomic
+or unicycle, radius 0.2 m, 1.0 m/s, 1.5 m/s^2) driving back and forth between two goals with
+the nominal command straight at the goal at full speed; the filter's command is executed
+exactly (so the next cycle warm-starts from a related problem). Each cycle is one
+``filter.filter(...)`` call through the timing template (``last_latency_s``); the first
+``--warmup`` cycles are not timed.
+
+    python benchmarks/filter_latency.py            # --cycles 5000 --warmup 100 --seed 0 --kinematics holonomic,unicycle
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from jppd_cbf import scenes  # noqa: E402
+from jppd_cbf.cbf_qp import CbfQpFilter  # noqa: E402
+from jppd_core.testing import make_context  # noqa: E402
+from jppd_core.types import Command, RobotLimits  # noqa: E402
+
+SIZE = 10.0
+WALLS = np.array([[[0, 0], [SIZE, 0]], [[SIZE, 0], [SIZE, SIZE]], [[SIZE, SIZE], [0, SIZE]], [[0, SIZE], [0, 0]]],
+                 dtype=float)
+DISC = np.array([[5.0, 7.5, 0.4]])
+
+
+def campaign(kinematics: str, cycles: int, warmup: int, seed: int, participants: int = 12) -> dict:
+    rng = np.random.default_rng(seed)
+    dt = 0.1
+    limits = RobotLimits(kinematics, 0.2, 1.0, 1.5, 1.5)
+    filt = CbfQpFilter(make_context(kinematics, limits=limits, control_period=dt), {})
+    filt.reset(seed)
+    pos = rng.uniform(1.0, SIZE - 1.0, (participants, 2))
+    ang = rng.uniform(0, 2 * np.pi, participants)
+    vel = rng.uniform(0.5, 1.4, participants)[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+    radii = rng.uniform(0.2, 0.35, participants)
+    goals = [np.array([1.0, 5.0]), np.array([9.0, 5.0])]
+    robot, heading, v_robot, goal = goals[0].copy(), 0.0, np.zeros(2), 1
+    lat, statuses, iters = [], {}, []
+    for k in range(cycles + warmup):
+        to_goal = goals[goal] - robot
+        if np.linalg.norm(to_goal) < 0.3:
+            goal = 1 - goal
+            to_goal = goals[goal] - robot
+        # planning frame: at the robot, x along the heading (unicycle) or toward the goal (holonomic)
+        yaw = heading if kinematics == "unicycle" else float(np.arctan2(to_goal[1], to_goal[0]))
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = np.array([[c, -s], [s, c]])
+        to_frame = lambda p: (p - robot) @ R  # noqa: E731
+        goal_f = to_frame(goals[goal])
+        if kinematics == "unicycle":
+            bearing = float(np.arctan2(goal_f[1], goal_f[0]))
+            nominal = Command(limits.max_speed * max(np.cos(bearing), 0.0), 0.0,
+                              float(np.clip(2.0 * bearing, -limits.max_yaw_rate, limits.max_yaw_rate)))
+        else:
+            nominal = Command(limits.max_speed, 0.0, 0.0)
+        segs = to_frame(WALLS.reshape(-1, 2)).reshape(-1, 2, 2)
+        disc = np.column_stack([to_frame(DISC[:, :2]), DISC[:, 2]])
+        scene = scenes.Scene(limits, dt, v_robot @ R, to_frame(pos), vel @ R, radii, segs, disc, nominal, 1.5, 0.05,
+                             0.15, stamp=k * dt)
+        res = filt.filter(scene.request())
+        if k >= warmup:
+            lat.append(filt.last_latency_s)
+            key = res.status if res.status != "brake" else f"brake ({res.diagnostics.get('reason')})"
+            statuses[key] = statuses.get(key, 0) + 1
+            iters.append(res.diagnostics.get("iterations", 0))
+        v_cmd = np.array([res.command.vx, res.command.vy]) @ R.T
+        v_robot = v_cmd
+        robot = robot + v_robot * dt
+        heading += res.command.yaw_rate * dt
+        pos += vel * dt
+        for d in range(2):  # bounce off the walls
+            low, high = pos[:, d] < radii, pos[:, d] > SIZE - radii
+            vel[low | high, d] *= -1
+        if k % 50 == 0:  # new random headings keep the traffic varied
+            j = rng.integers(participants)
+            a = rng.uniform(0, 2 * np.pi)
+            vel[j] = np.linalg.norm(vel[j]) * np.array([np.cos(a), np.sin(a)])
+    lat_ms = np.array(lat) * 1e3
+    return {"kinematics": kinematics, "cycles": cycles, "median_ms": float(np.median(lat_ms)),
+            "p99_ms": float(np.percentile(lat_ms, 99)), "max_ms": float(lat_ms.max()), "statuses": statuses,
+            "solved_median_ms": float(np.median([x for x, it in zip(lat_ms, iters) if it > 0] or [np.nan])),
+            "iterations_p99": float(np.percentile(iters, 99))}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", type=int, default=5000)
+    ap.add_argument("--warmup", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--kinematics", default="holonomic,unicycle")
+    args = ap.parse_args()
+    print(f"load average {os.getloadavg()[0]:.2f}")
+    for kin in args.kinematics.split(","):
+        t0 = time.perf_counter()
+        r = campaign(kin, args.cycles, args.warmup, args.seed)
+        print(f"{kin}: {r['cycles']} cycles, median {r['median_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms, "
+              f"max {r['max_ms']:.3f} ms; cycles that solved: median {r['solved_median_ms']:.3f} ms; "
+              f"iterations p99 {r['iterations_p99']:.0f}; statuses {r['statuses']} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,241 @@
+"""Safety filter ``cbf_qp``: the command closest to the nominal that keeps every barrier (OSQP).
+
+Parameters: the table in ``jppd_cbf.params`` (``stack.safety_filter.params``).
+
+Each cycle, in the planning frame (robot at the origin):
+
+1. ``context.extras["faults"].force_failure("safety_filter", stamp)`` is asked once; a forced
+   failure is treated as a solver failure (brake, counted).
+2. A non-finite nominal command or non-finite inputs brake (SAFETY.md rule 4).
+3. Barrier rows (``jppd_cbf.barriers``) for the nearest tracked participants (their tracked
+   velocities) and static segments / disc props; hard rows (``jppd_cbf.hard_set``): the inscribed
+   speed 16-gon and the acceleration 16-gon around the current velocity, which always contain
+   the braking command (holonomic), or speed / acceleration / yaw-rate boxes (unicycle).
+   The unicycle decision is (v, omega); the barrier is on the look-ahead point
+   ``p_l = (lookahead, 0)`` (velocity ``(v, lookahead * omega)``: relative degree one) with radius
+   ``robot radius + lookahead`` so the body disc cannot overlap.
+4. A nominal command that satisfies every row exactly passes unchanged (no solve).
+5. Otherwise OSQP solves the QP of ``jppd_cbf.problem`` (warm-started, fixed structure): first
+   with hard barriers, and only if that gives no accepted answer (primal infeasible; or, as a
+   second attempt, an iteration cap or a failed re-check) with one slack per barrier. An answer
+   is accepted only if the status is ``"solved"`` (by name), ``u`` is finite, and the float64
+   re-check of every row holds within 1e-6: hard rows, and each barrier's violation no larger
+   than the slack the solver reported. Anything else brakes at the acceleration limit
+   (``jppd_core.adapters.brake_command``; a stop if that is not finite), counted.
+6. SAFETY.md rule 3: the reported slack is the largest barrier violation of the command,
+   recomputed in float64 (m/s, on the normalised rows). Above 1e-6 the least-violating command
+   is released (status ``"released"``, a barrier violation, counted); else ``"corrected"``.
+
+``diagnostics``: ``correction_norm`` [m/s], ``active_constraints`` (rows within 1e-6 of a bound),
+``active_barriers`` (labels ``track:<id>``, ``segment:<k>``, ``disc:<k>``), ``slack`` [m/s],
+``slacks`` (label -> violation above 1e-6), ``solver_status``, ``barrier_rows``, ``iterations``,
+``polished``, ``stage`` (``hard`` / ``soft``), ``reason`` (for ``"brake"``). ``counters`` holds
+the episode's totals (``cycles``, ``pass``, ``corrected``, ``released``, ``brake``,
+``barrier_violations``, ``solver_failures``, ``forced_failures``, ``recheck_failures``,
+``non_finite``); the loop's metrics count ``released`` and ``brake`` from the statuses.
+
+Runtime failures never raise: any exception inside the cycle brakes with
+``reason = "error: ..."``.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from jppd_cbf import barriers as bar
+from jppd_cbf.hard_set import HardSet, holonomic_hard_set, unicycle_hard_set
+from jppd_cbf.osqp_backend import PRIMAL_INFEASIBLE, SOLVED, OsqpBackend, Solution
+from jppd_cbf.params import CbfQpParams
+from jppd_cbf.problem import Check, FilterQp, check
+from jppd_core.adapters import brake_command
+from jppd_core.interfaces import ComponentContext, FilterInput, SafetyFilter
+from jppd_core.types import Command, FilterResult
+
+TOL = 1e-6  # SAFETY.md rule 3: slack threshold and float64 re-check tolerance [m/s]
+MAX_ABS = 1e6  # [m/s, m] larger QP data is treated as non-finite input
+COUNTERS = ("cycles", "pass", "corrected", "released", "brake", "barrier_violations", "solver_failures",
+            "forced_failures", "recheck_failures", "non_finite")
+
+
+class CbfQpFilter(SafetyFilter):
+    """Control-barrier-function QP filter with a braking fallback (see the module docstring)."""
+
+    def __init__(self, context: ComponentContext, params: CbfQpParams | Mapping[str, Any] | None = None):
+        super().__init__(context)
+        self.params = CbfQpParams.model_validate(params if params is not None else {})
+        p = self.params
+        self.unicycle = context.robot.kinematics == "unicycle"
+        rows, hard = p.max_participants + p.max_static, 3 if self.unicycle else 32
+        # rows 0 .. max_participants - 1 belong to participants, the rest to static geometry
+        self.slot_weights = np.concatenate([np.full(p.max_participants, p.slack_weight),
+                                            np.full(p.max_static, p.slack_weight * p.static_slack_factor)])
+        self.hard_stage = OsqpBackend(rows, hard, False, p.eps_abs, p.eps_rel, p.max_iter, p.polish,
+                                      self.slot_weights)
+        self.soft_stage = OsqpBackend(rows, hard, True, p.eps_abs, p.eps_rel, p.max_iter, p.polish,
+                                      self.slot_weights)
+        self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
+        self.last_qp: FilterQp | None = None
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], context: ComponentContext) -> "CbfQpFilter":
+        return cls(context, params)
+
+    def reset(self, seed: int) -> None:
+        self.hard_stage.reset()
+        self.soft_stage.reset()
+        self.counters = dict.fromkeys(COUNTERS, 0)
+        self.last_qp = None
+
+    # ------------------------------------------------------------------------------ cycle
+    def _filter(self, request: FilterInput) -> FilterResult:
+        stamp = request.observation.stamp
+        self.counters["cycles"] += 1
+        try:
+            faults = self.context.extras.get("faults")
+            if faults is not None and faults.force_failure("safety_filter", stamp):
+                self.counters["forced_failures"] += 1
+                self.counters["solver_failures"] += 1
+                return self._brake(request, "forced_failure", "forced")
+            return self._solve_cycle(request)
+        except Exception as e:  # noqa: BLE001 - the last stage never raises: brake and report
+            return self._brake(request, f"error: {type(e).__name__}: {e}"[:200], "error")
+
+    def _solve_cycle(self, request: FilterInput) -> FilterResult:
+        nominal = request.nominal
+        if not nominal.is_finite():
+            self.counters["non_finite"] += 1
+            return self._brake(request, "non_finite_nominal", "not_run")
+        qp, labels = self.build_qp(request)
+        if qp is None:
+            self.counters["non_finite"] += 1
+            return self._brake(request, "non_finite_input", "not_run")
+        self.last_qp = qp
+        u_nom = qp.u_nom
+        # a unicycle cannot move sideways; a holonomic base keeps the nominal yaw rate if within its limit
+        nominal_ok = nominal.vy == 0.0 if self.unicycle else abs(nominal.yaw_rate) <= self.context.robot.max_yaw_rate
+        at_nominal = check(qp, u_nom, TOL)
+        if nominal_ok and at_nominal.hard_violation <= 0.0 and not np.any(at_nominal.barrier_violation > 0.0):
+            self.counters["pass"] += 1
+            return FilterResult(stamp=request.observation.stamp, command=nominal, nominal=nominal, status="pass",
+                                slack=0.0, diagnostics=self._diagnostics(qp, labels, u_nom, at_nominal, "not_run",
+                                                                         0, False, 0.0))
+        accept = functools.partial(self._accepted, qp)
+        sol = self.hard_stage.solve(qp, accept)
+        stage = "hard"
+        if not (sol.status == SOLVED and accept(sol)):
+            # primal infeasible: the barriers cannot all hold, so the least-violating command;
+            # any other status (iteration cap, inaccurate) or an answer that fails the re-check:
+            # the slack form is a second attempt at the same problem (re-checked like any other)
+            first = sol.status if sol.status != SOLVED else "solved, re-check failed"
+            sol = self.soft_stage.solve(qp, accept)
+            stage = "soft" if first == PRIMAL_INFEASIBLE else f"soft after {first!r}"
+        if sol.status != SOLVED:
+            self.counters["solver_failures"] += 1
+            return self._brake(request, f"solver status {sol.status!r}", sol.status, qp.barriers)
+        result = check(qp, sol.u, TOL)
+        if not self._accepted(qp, sol, result):
+            self.counters["recheck_failures"] += 1
+            return self._brake(request, "float64 re-check failed", sol.status, qp.barriers)
+        slack = float(np.max(result.barrier_violation, initial=0.0))
+        command = self._command(sol.u, nominal)
+        if slack > TOL:
+            status = "released"
+            self.counters["barrier_violations"] += 1
+        else:
+            status = "corrected"
+        self.counters[status] += 1
+        correction = float(np.linalg.norm(sol.u - u_nom))
+        diagnostics = self._diagnostics(qp, labels, sol.u, result, sol.status, sol.iterations, sol.polished,
+                                        correction)
+        diagnostics["stage"] = stage
+        return FilterResult(stamp=request.observation.stamp, command=command, nominal=nominal, status=status,
+                            slack=slack, diagnostics=diagnostics)
+
+    # ------------------------------------------------------------------------------ parts
+    @staticmethod
+    def _accepted(qp: FilterQp, sol: Solution, result: Check | None = None) -> bool:
+        """The float64 re-check: finite, every hard row within 1e-6, and each barrier's violation
+        no larger than the slack the solver reported (0 in the hard stage)."""
+        result = result if result is not None else check(qp, sol.u, TOL)
+        return (result.finite and bool(np.all(np.isfinite(sol.s))) and result.hard_violation <= TOL
+                and bool(np.all(result.barrier_violation <= np.maximum(sol.s, 0.0) + TOL))
+                and bool(np.all(sol.s >= -TOL)))
+
+    def build_qp(self, request: FilterInput) -> tuple[FilterQp | None, tuple[str, ...]]:
+        """This cycle's QP and its barrier labels, or ``(None, ())`` when an input is not finite."""
+        p, ctx = self.params, self.context
+        robot, limits, dt = request.observation.robot, ctx.robot, ctx.control_period
+        v_now = np.asarray(robot.velocity, dtype=np.float64)
+        tracks = request.tracks
+        smap = request.observation.static_map
+        segments, discs = smap.all_segments(), smap.discs
+        if not (np.all(np.isfinite(v_now)) and np.all(np.isfinite(tracks.positions))
+                and np.all(np.isfinite(tracks.velocities)) and np.all(np.isfinite(tracks.radii))
+                and np.all(np.isfinite(segments)) and np.all(np.isfinite(discs))):
+            return None, ()
+        nominal = request.nominal
+        if self.unicycle:
+            ref = np.array([p.lookahead, 0.0])
+            J = np.array([[1.0, 0.0], [0.0, p.lookahead]])
+            r_ref = limits.radius + p.lookahead
+            hard: HardSet = unicycle_hard_set(float(v_now[0]), limits, dt, p.max_reverse_speed)
+            u_nom, W = np.array([nominal.vx, nominal.yaw_rate]), np.array([1.0, p.yaw_weight])
+        else:
+            ref, J, r_ref = np.zeros(2), np.eye(2), limits.radius
+            hard = holonomic_hard_set(v_now, limits, dt)
+            u_nom, W = np.array([nominal.vx, nominal.vy]), np.ones(2)
+        people = bar.select_participants(ref, tracks.positions, tracks.velocities, tracks.radii, tracks.ids, r_ref,
+                                         p.participant_range, p.max_participants)
+        static = bar.select_static(ref, segments, discs, r_ref, p.segment_range, p.max_static)
+        rows = bar.barrier_rows(ref, J, bar.concat(people, static), r_ref, p.margin, p.alpha)
+        slots = np.concatenate([np.arange(people.count), p.max_participants + np.arange(static.count)]).astype(int)
+        qp = FilterQp(u_nom=u_nom, W=W, rho=self.slot_weights[slots], slots=slots, G=rows.G, g=rows.g, H=hard.H,
+                      lower=hard.lower, upper=hard.upper)
+        finite_lower = qp.lower[np.isfinite(qp.lower)]
+        data = np.concatenate([qp.u_nom, qp.G.ravel(), qp.g, qp.H.ravel(), qp.upper, finite_lower])
+        # NaN, inf, or magnitudes no base reaches (1e308 overflows OSQP's data checks, which then
+        # print and keep the old problem): not a problem to solve, brake instead
+        if not (np.all(np.isfinite(data)) and np.all(np.abs(data) <= MAX_ABS)
+                and not np.any(np.isnan(qp.lower))):
+            return None, ()
+        return qp, rows.labels
+
+    def _command(self, u: np.ndarray, nominal: Command) -> Command:
+        if self.unicycle:
+            return Command(float(u[0]), 0.0, float(u[1]))
+        w = self.context.robot.max_yaw_rate  # a holonomic disc may turn freely: keep the nominal's
+        return Command(float(u[0]), float(u[1]), float(np.clip(nominal.yaw_rate, -w, w)))
+
+    def _brake(self, request: FilterInput, reason: str, solver_status: str, barrier_rows: int = 0) -> FilterResult:
+        """The declared fallback: brake at ``max_accel`` along the current velocity (never reverse)."""
+        self.counters["brake"] += 1
+        try:
+            command = brake_command(np.asarray(request.observation.robot.velocity, dtype=np.float64),
+                                    self.context.robot, self.context.control_period)
+        except Exception:  # noqa: BLE001 - a malformed state still gets a finite command
+            command = Command.stop()
+        if not command.is_finite():  # brake_command overflows for |v| ~ 1e308
+            command = Command.stop()
+        nominal = request.nominal
+        diff = np.array([command.vx - nominal.vx, command.vy - nominal.vy])
+        correction = float(np.linalg.norm(diff)) if np.all(np.isfinite(diff)) else math.inf
+        return FilterResult(stamp=request.observation.stamp, command=command, nominal=nominal, status="brake",
+                            slack=0.0, diagnostics={"reason": reason, "solver_status": solver_status,
+                                                    "correction_norm": correction, "active_constraints": 0,
+                                                    "active_barriers": [], "slack": 0.0, "slacks": {},
+                                                    "barrier_rows": barrier_rows, "iterations": 0,
+                                                    "polished": False, "counters": dict(self.counters)})
+
+    def _diagnostics(self, qp: FilterQp, labels: tuple[str, ...], u: np.ndarray, result: Any, status: str,
+                     iterations: int, polished: bool, correction: float) -> dict[str, Any]:
+        active = [labels[j] for j in np.flatnonzero(result.barrier_active)]
+        slacks = {labels[j]: float(result.barrier_violation[j]) for j in np.flatnonzero(result.barrier_violation > TOL)}
+        return {"correction_norm": correction, "active_constraints": int(result.hard_active + len(active)),
+                "active_barriers": active, "slack": float(np.max(result.barrier_violation, initial=0.0)),
+                "slacks": slacks, "solver_status": status, "barrier_rows": qp.barriers, "iterations": iterations,
+                "polished": polished, "counters": dict(self.counters)}
