@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
+from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 from pydantic_core import PydanticCustomError, PydanticKnownError
 
 
@@ -310,6 +310,144 @@ class Seeds(Strict):
     episode_stride: Annotated[Int, Field(ge=1)] = 200
 
 
+# -------------------------------------------------------------------------------------- faults
+def _start_band(v: Any) -> Any:
+    # `at: 3.0` is the fixed time 3 s, the band [3.0, 3.0]; `at: [2, 8]` is drawn at reset.
+    if isinstance(v, (int, float)) and not isinstance(v, bool):
+        return (v, v)
+    return v
+
+
+StartBand = Annotated[tuple[NonNegFloat, NonNegFloat], BeforeValidator(_start_band)]
+Window = tuple[NonNegFloat, NonNegFloat]
+
+
+class FaultBase(Strict):
+    """When a fault acts: from ``at`` for ``duration`` seconds, or in explicit ``windows``.
+
+    ``at`` is a time [s] or a [low, high] band drawn uniformly at reset from the fault's own
+    stream ``fault/<name>``; ``duration`` null means until the episode ends. ``name`` defaults
+    to the kind and must be unique within the list (it names the stream and the records).
+    """
+
+    name: str = Field(default="", max_length=64, pattern=r"^([a-z][a-z0-9_]*)?$")
+    at: StartBand = (0.0, 0.0)
+    duration: PositiveFloat | None = None
+    windows: list[Window] = Field(default_factory=list, max_length=64)
+
+    @field_validator("at")
+    @classmethod
+    def _at_band(cls, v: Any) -> Any:
+        return _check_band(v)
+
+    @field_validator("windows")
+    @classmethod
+    def _windows_ordered(cls, v: list[Window]) -> list[Window]:
+        for w in v:
+            if w[0] >= w[1]:
+                raise problem("windows as [start, end] with start < end", found=[list(x) for x in v])
+        return v
+
+    @model_validator(mode="after")
+    def _one_timing(self) -> "FaultBase":
+        if self.windows and ({"at", "duration"} & self.model_fields_set):
+            raise problem("either 'windows' or 'at'/'duration', not both", key="windows")
+        return self
+
+    @property
+    def stream_name(self) -> str:
+        return self.name or self.kind  # type: ignore[attr-defined]
+
+
+class LidarDropout(FaultBase):
+    """Each beam independently returns nothing (``inf``) with probability ``rate`` per scan."""
+
+    kind: Literal["lidar_dropout"]
+    rate: Share = 0.3
+
+
+class SensorBlackout(FaultBase):
+    """No scan at all (``None``) and no new detections (the last ones, with their old stamp)."""
+
+    kind: Literal["sensor_blackout"]
+
+
+class RangeNoise(FaultBase):
+    """Extra Gaussian range noise of ``std`` [m] on every finite return."""
+
+    kind: Literal["range_noise"]
+    std: NonNegFloat = 0.05
+
+
+class LocalizationDrift(FaultBase):
+    """The believed pose drifts at ``rate`` [m/s] along ``direction_deg`` (drawn when null)
+    and turns at ``yaw_rate_deg`` [deg/s]; the offset stays once the window closes."""
+
+    kind: Literal["localization_drift"]
+    rate: NonNegFloat = 0.05
+    direction_deg: Finite | None = None
+    yaw_rate_deg: Finite = 0.0
+
+
+class LocalizationJump(FaultBase):
+    """The believed pose jumps by ``offset`` [m] along ``direction_deg`` (drawn when null) and
+    ``yaw_deg``; it stays jumped for ``duration`` (null: to the end), then jumps back."""
+
+    kind: Literal["localization_jump"]
+    offset: NonNegFloat = 0.5
+    direction_deg: Finite | None = None
+    yaw_deg: Finite = 30.0
+
+
+class ActuationDelay(FaultBase):
+    """The actuator executes the command of ``cycles`` control periods earlier."""
+
+    kind: Literal["actuation_delay"]
+    cycles: Annotated[Int, Field(ge=1, le=50)] = 1
+
+
+class TrackerFreeze(FaultBase):
+    """The tracker's output stops changing: the last tracks before the window, old stamp."""
+
+    kind: Literal["tracker_freeze"]
+
+
+class PlannerNonFinite(FaultBase):
+    """On a share ``probability`` of cycles the planner's output becomes non-finite."""
+
+    kind: Literal["planner_non_finite"]
+    probability: Share = 0.1
+    value: Literal["nan", "inf", "-inf", "mixed"] = "nan"
+    target: Literal["command", "trajectory", "both"] = "both"
+
+
+class SolverFailure(FaultBase):
+    """On a share ``probability`` of cycles ``component``'s solver is told to fail."""
+
+    kind: Literal["solver_failure"]
+    component: Literal["planner", "safety_filter"] = "safety_filter"
+    probability: Share = 0.05
+
+
+Fault = Annotated[
+    LidarDropout | SensorBlackout | RangeNoise | LocalizationDrift | LocalizationJump | ActuationDelay
+    | TrackerFreeze | PlannerNonFinite | SolverFailure,
+    Field(discriminator="kind"),
+]
+FAULT_KINDS: tuple[str, ...] = (
+    "lidar_dropout", "sensor_blackout", "range_noise", "localization_drift", "localization_jump",
+    "actuation_delay", "tracker_freeze", "planner_non_finite", "solver_failure",
+)
+
+
+def _distinct_fault_names(faults: list[Any]) -> list[Any]:
+    names = [f.stream_name for f in faults]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:
+        raise problem("a distinct 'name' for each fault of the same kind", found=twice)
+    return faults
+
+
 class Scenario(Strict):
     name: str = Field(min_length=1, max_length=64)
     family: str = Field(min_length=1, max_length=64)
@@ -322,8 +460,8 @@ class Scenario(Strict):
     episode: Episode = Field(default_factory=Episode)
     metrics: Metrics = Field(default_factory=Metrics)
     seeds: Seeds = Field(default_factory=Seeds)
-    # Reserved for the safety issue's fault injection: a list of fault specs, validated there.
-    faults: list[dict[str, Any]] = Field(default_factory=list, max_length=64)
+    # Fault injection (SAFETY.md, jppd_core.fault_injection); empty: a nominal episode.
+    faults: Annotated[list[Fault], AfterValidator(_distinct_fault_names)] = Field(default_factory=list, max_length=64)
 
     @model_validator(mode="after")
     def _consistent(self) -> "Scenario":

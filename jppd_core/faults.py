@@ -1,11 +1,14 @@
 """Fault injection points of the closed loop.
 
-The loop calls each hook at its point in the control cycle; the default ``FaultHooks`` changes
-nothing. A fault injector (the safety layer builds one from the scenario's ``faults`` section)
-subclasses it, draws from its own streams (``fault/<name>``), and records each occurrence in
-``occurrences`` so the metrics can count them. Components that can be forced to fail (solvers)
-ask ``force_failure(component, stamp)``; the hooks object reaches them through
-``ComponentContext.extras["faults"]``.
+The loop calls each hook at its point in the control cycle (order: ``on_localization``,
+``on_scan``, ``on_detections``, ``on_tracks``, ``on_plan``, ``on_actuation``); the default
+``FaultHooks`` changes nothing. ``on_detections`` and ``on_tracks`` are also called in the
+robot-free warm-up (t < 0), where no fault acts, so an injector knows the last messages before
+its first window. The injector built from a scenario's ``faults`` section
+(``jppd_core.fault_injection.FaultInjector``) subclasses it, draws only from its own streams
+(``fault/<name>``), and records each occurrence in ``occurrences``. Components that can be
+forced to fail (solvers) ask ``force_failure(component, stamp)``; the hooks object reaches them
+through ``ComponentContext.extras["faults"]``.
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from jppd_core.types import Command, LidarScan, Plan, Tracks
+from jppd_core.types import Command, Detections, LidarScan, Plan, Tracks
 
 
 class FaultHooks:
@@ -28,11 +31,23 @@ class FaultHooks:
         self.occurrences = []
 
     def record(self, t: float, kind: str, **detail: Any) -> None:
+        """Record one occurrence at ``t`` [s]; ``kind`` is ``"fault/<fault kind>"``."""
         self.occurrences.append({"t": float(t), "kind": kind, **detail})
+
+    def counts(self) -> dict[str, int]:
+        """Occurrences so far in this episode, by kind."""
+        out: dict[str, int] = {}
+        for o in self.occurrences:
+            out[o["kind"]] = out.get(o["kind"], 0) + 1
+        return out
 
     def on_scan(self, t: float, scan: LidarScan | None) -> LidarScan | None:
         """Sensor faults: dropout, noise, blackout (None = no scan this cycle)."""
         return scan
+
+    def on_detections(self, t: float, detections: Detections) -> Detections:
+        """Detector faults: a blackout delivers no new detections (the last ones, old stamp)."""
+        return detections
 
     def on_localization(self, t: float, position: np.ndarray, heading: float) -> tuple[np.ndarray, float]:
         """Localization faults: drift and jumps of the pose the robot believes (world frame)."""

@@ -3,10 +3,24 @@
 ``ClosedLoop.run(episode_seed)`` plays one episode and its counterfactual twin and returns the
 recorded ``EpisodeHistory``. Every stage's output and latency is recorded; each runtime failure
 has a declared fallback (brake) and a counter. No decision depends on wall-clock time.
+
+Watchdogs (SAFETY.md rules 4 and 5), each counted in ``fallbacks`` under its name:
+
+- ``stale_tracks``: tracks older than ``episode.stale_timeout`` -> brake.
+- ``sensor_blackout``: no LiDAR scan for longer than ``episode.stale_timeout`` -> brake,
+  whatever the tracker reports.
+- ``localization_jump``: the localization pose disagrees with the pose propagated by integrated
+  odometry (``Observation.odometry``, a channel separate from ground truth) by more than
+  ``Watchdogs.jump_position_m`` or ``jump_heading_rad`` -> brake in that cycle and re-anchor on
+  the odometry-propagated pose (``on_jump="reanchor"``) or take the new pose (``"accept"``).
+- ``non_finite_output`` (planner command or trajectory, filter command) and
+  ``non_finite_command`` (whatever reaches the actuator input) -> brake: no NaN or inf reaches
+  the actuator, which then enforces its limits per sample.
 """
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -14,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from jppd_core import config, errors
+from jppd_core.fault_injection import fault_hooks
 from jppd_core.faults import FaultHooks
 from jppd_core.history import EpisodeHistory, ParticipantTrace, PredictionRecord, TrackRecord
 from jppd_core.interfaces import (
@@ -52,6 +67,78 @@ class Stack:
                 "guidance": self.guidance, "safety_filter": self.safety_filter}
 
 
+@dataclass(frozen=True)
+class Watchdogs:
+    """Watchdog settings besides ``episode.stale_timeout`` (which times stale tracks and blackouts).
+
+    The jump thresholds are per cycle: odometry noise adds about 1e-3 m and 5e-4 rad per cycle
+    at the default sensor settings, a walking-speed localization update far less than 0.2 m.
+    """
+
+    jump_position_m: float = 0.2  # [m] localization vs odometry-propagated position, one cycle
+    jump_heading_rad: float = 0.15  # [rad] the same for the heading
+    on_jump: str = "reanchor"  # "reanchor": keep the odometry-propagated pose; "accept": the new one
+
+    def __post_init__(self) -> None:
+        if self.on_jump not in ("reanchor", "accept"):
+            raise ValueError(f"on_jump must be 'reanchor' or 'accept', got {self.on_jump!r}")
+
+
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class LocalizationMonitor:
+    """Checks each cycle's localization against the pose propagated with integrated odometry.
+
+    The reference is the pose used in the previous cycle (at t = 0: the odometry pose, which
+    starts at the robot's start); the prediction adds the odometry increment since then (both
+    world frame, as ``Odometry.pose`` is). A discrepancy above the thresholds is a jump. With
+    ``reanchor`` the monitor keeps an additive correction so later poses stay consistent with
+    odometry; with ``accept`` the new pose becomes the reference. It never reads ground truth or
+    the fault injector.
+    """
+
+    def __init__(self, watchdogs: Watchdogs):
+        self.watchdogs = watchdogs
+        self.reset()
+
+    def reset(self) -> None:
+        self.reference: tuple[np.ndarray, float] | None = None
+        self.odometry: np.ndarray | None = None
+        self.correction: tuple[np.ndarray, float] | None = None
+
+    def update(self, position: np.ndarray, heading: float, odometry_pose: np.ndarray
+               ) -> tuple[np.ndarray, float, tuple[float, float] | None]:
+        """(position (2,) [m], heading [rad], (position error [m], heading error [rad]) or None).
+
+        Args:
+            position, heading: this cycle's localization (world frame).
+            odometry_pose: (3,) [m, m, rad] integrated odometry pose now.
+        """
+        odo = np.array(odometry_pose, dtype=float)
+        if self.correction is not None:
+            position = np.asarray(position, float) + self.correction[0]
+            heading = float(heading) + self.correction[1]
+        if self.reference is None or self.odometry is None:
+            predicted_p, predicted_h = odo[:2], float(odo[2])
+        else:
+            predicted_p = self.reference[0] + (odo[:2] - self.odometry[:2])
+            predicted_h = self.reference[1] + float(odo[2] - self.odometry[2])
+        err_p = float(np.linalg.norm(np.asarray(position, float) - predicted_p))
+        err_h = abs(_wrap(float(heading) - predicted_h))
+        jump = None
+        if err_p > self.watchdogs.jump_position_m or err_h > self.watchdogs.jump_heading_rad:
+            jump = (err_p, err_h)
+            if self.watchdogs.on_jump == "reanchor":
+                old_p, old_h = self.correction if self.correction is not None else (np.zeros(2), 0.0)
+                self.correction = (old_p + predicted_p - position, old_h + _wrap(predicted_h - float(heading)))
+                position, heading = predicted_p.copy(), predicted_h
+        self.reference = (np.array(position, dtype=float), float(heading))
+        self.odometry = odo
+        return position, heading, jump
+
+
 def robot_limits(scenario: config.Scenario) -> RobotLimits:
     r = scenario.robot
     return RobotLimits(r.kinematics, r.radius, r.max_speed, r.max_accel, r.max_yaw_rate)
@@ -75,12 +162,13 @@ def build_stack(
 ) -> Stack:
     """Create the scenario's components through the registry (guidance first: planners get it).
 
-    Every component receives ``extras["faults"]`` (the fault hooks); planners and filters also
-    get ``extras["guidance"]``, the scenario's guidance instance.
+    Every component receives ``extras["faults"]`` (the fault hooks: by default those of the
+    scenario's ``faults`` section, ``jppd_core.fault_injection.fault_hooks``); planners and
+    filters also get ``extras["guidance"]``, the scenario's guidance instance.
     """
     specs = {k: getattr(scenario.stack, k) for k in ("tracker", "predictor", "planner", "guidance", "safety_filter")}
     specs.update(overrides or {})
-    hooks = faults or FaultHooks()
+    hooks = faults if faults is not None else fault_hooks(scenario)
     guidance = registry.create("guidance", specs["guidance"], component_context(scenario, {"faults": hooks}))
     shared = {"faults": hooks, "guidance": guidance}
     return Stack(
@@ -96,11 +184,11 @@ def build_stack(
 
 
 def _trace(positions: list, velocities: list, active: list) -> ParticipantTrace:
-    n = positions[0].shape[0] if positions else 0
-    return ParticipantTrace(
-        positions=np.array(positions, dtype=float).reshape(-1, n, 2),
-        velocities=np.array(velocities, dtype=float).reshape(-1, n, 2),
-        active=np.array(active, dtype=bool).reshape(-1, n),
+    t, n = len(positions), (positions[0].shape[0] if positions else 0)
+    return ParticipantTrace(  # explicit shapes: a scenario may have no participants (n = 0)
+        positions=np.array(positions, dtype=float).reshape(t, n, 2),
+        velocities=np.array(velocities, dtype=float).reshape(t, n, 2),
+        active=np.array(active, dtype=bool).reshape(t, n),
     )
 
 
@@ -135,13 +223,16 @@ class ClosedLoop:
         faults: fault injection hooks (default: the stack's, which its components were given).
         compute_twin: also simulate the counterfactual twin (needed by the participant metrics).
         keep_predictions: record forecasts for closed-loop ADE/FDE.
+        watchdogs: thresholds of the localization-jump watchdog (default ``Watchdogs()``).
     """
 
     def __init__(self, scenario: config.Scenario, stack: Stack, faults: FaultHooks | None = None,
-                 compute_twin: bool = True, keep_predictions: bool = True):
+                 compute_twin: bool = True, keep_predictions: bool = True,
+                 watchdogs: Watchdogs | None = None):
         self.scenario = scenario
         self.stack = stack
-        self.faults = faults or stack.faults
+        self.faults = faults if faults is not None else stack.faults
+        self.watchdogs = watchdogs or Watchdogs()
         self.compute_twin = compute_twin
         self.keep_predictions = keep_predictions
         self.world: World | None = None
@@ -160,10 +251,13 @@ class ClosedLoop:
         world.reset()
         self.world = world
         tracks: Tracks | None = None
+        last_scan = -math.inf  # [s] stamp of the newest scan delivered
         while world.cycle < 0:  # robot-free warm-up: the tracker builds histories
-            obs = world.observe()
+            obs = self._faulty_detections(world.observe())
+            last_scan = float(obs.scan.stamp) if obs.scan is not None else last_scan
             tracks = self._track(obs, tracks)
             world.step(np.zeros(2), 0.0)
+        monitor = LocalizationMonitor(self.watchdogs)
 
         fallbacks: dict[str, int] = {}
         events: list[dict[str, Any]] = []
@@ -195,11 +289,17 @@ class ClosedLoop:
                 break
             cycle_start = time.perf_counter()
             position, heading = self.faults.on_localization(t, world.robot_position, world.robot_heading)
+            # The same integrated odometry that Observation.odometry carries, read before observing
+            # because the planning frame is built from the checked pose.
+            position, heading, jump = monitor.update(position, heading, world.odometry_pose)
             obs = world.observe(localization=(position, heading), previous_yaw=previous_yaw)
             previous_yaw = obs.frame.yaw
             scan = self.faults.on_scan(t, obs.scan)
             if scan is not obs.scan:
                 obs = Observation(obs.stamp, obs.frame, obs.robot, obs.goal, scan, obs.odometry, obs.detections, obs.static_map)
+            obs = self._faulty_detections(obs)
+            if obs.scan is not None:
+                last_scan = max(last_scan, float(obs.scan.stamp))
             tracks = self._track(obs, tracks, count)
             lat["tracker"].append(self.stack.tracker.last_latency_s)
             forecast = self._predict(obs, tracks, count)
@@ -214,10 +314,24 @@ class ClosedLoop:
             result = self._filter(obs, tracks, nominal, plan, count)
             lat["filter"].append(self.stack.safety_filter.last_latency_s)
             command = result.command
+            # Watchdogs: stale or missing perception, or a pose that odometry contradicts, brakes
+            # (SAFETY.md rule 5); each counted on its own, several may fire in one cycle.
+            brake = False
             if tracks is not None and t - tracks.stamp > ep.stale_timeout + 1e-9:
-                command = Command.stop()  # watchdog: stale perception means brake (SAFETY.md rule 5)
+                brake = True
                 count("stale_tracks", t, f"tracks {t - tracks.stamp:.3f} s old")
+            if t - last_scan > ep.stale_timeout + 1e-9:
+                brake = True
+                count("sensor_blackout", t, f"last scan {t - last_scan:.3f} s ago")
+            if jump is not None:
+                brake = True
+                count("localization_jump", t, f"{jump[0]:.3f} m, {math.degrees(jump[1]):.1f} deg from odometry")
+            if brake:
+                command = Command.stop()
             command = self.faults.on_actuation(t, command)
+            if not command.is_finite():  # last guard: nothing non-finite reaches the actuator
+                count("non_finite_command", t, "actuator input")
+                command = Command.stop()
             v_world = obs.frame.vectors_to_world(np.array([command.vx, command.vy]))
             facts = world.step(v_world, command.yaw_rate)
             lat["cycle"].append(time.perf_counter() - cycle_start)
@@ -300,6 +414,13 @@ class ClosedLoop:
         return np.array([v[0], v[1], command.yaw_rate])
 
     # ------------------------------------------------------------------ stages with fallbacks
+    def _faulty_detections(self, obs: Observation) -> Observation:
+        """``obs`` with the detections the fault hooks let through (a blackout: the old ones)."""
+        det = self.faults.on_detections(obs.stamp, obs.detections)
+        if det is obs.detections:
+            return obs
+        return Observation(obs.stamp, obs.frame, obs.robot, obs.goal, obs.scan, obs.odometry, det, obs.static_map)
+
     def _track(self, obs: Observation, previous: Tracks | None, count=None) -> Tracks:
         try:
             tracks = self.stack.tracker.update(obs)
@@ -336,6 +457,11 @@ class ClosedLoop:
         if not plan.command.is_finite():
             count("non_finite_output", obs.stamp, "planner command")
             return None
+        if not np.all(np.isfinite(plan.trajectory)):  # the filter reads the plan too
+            count("non_finite_output", obs.stamp, "planner trajectory")
+            return None
+        if plan.diagnostics.get("fallback"):  # the planner's own declared fallback (types.Plan)
+            count("planner_fallback", obs.stamp, str(plan.diagnostics["fallback"]))
         return plan
 
     def _filter(self, obs: Observation, tracks: Tracks, nominal: Command, plan: Plan | None, count) -> FilterResult:

@@ -305,7 +305,9 @@ class Plan:
     """A planner's output for one cycle, in the planning frame.
 
     ``participant_futures`` lets a joint planner return its M participant futures beside the robot
-    trajectory, so closed-loop prediction error can be scored.
+    trajectory, so closed-loop prediction error can be scored. ``diagnostics["fallback"]``, when
+    truthy, says the planner used its own declared fallback this cycle; the loop counts it as
+    ``planner_fallback``.
     """
 
     stamp: float  # [s]
