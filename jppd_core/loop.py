@@ -42,6 +42,7 @@ from jppd_core.interfaces import (
     SafetyFilter,
     Tracker,
 )
+from jppd_core.sim.geometry import closest_static_point
 from jppd_core.sim.world import World
 from jppd_core.streams import stream_int
 from jppd_core.types import Command, FilterResult, Forecast, Observation, Plan, RobotLimits, Tracks
@@ -368,7 +369,11 @@ class ClosedLoop:
                     at_fault = bool(float(world.robot_velocity @ toward) > sc.metrics.at_fault_speed)
                 else:
                     collision_with = "static"
-                    at_fault = bool(np.linalg.norm(world.robot_velocity) > sc.metrics.at_fault_speed)
+                    # At fault when moving toward the wall or prop it touches (EVALUATION.md).
+                    nearest = closest_static_point(world.robot_position, world.static_map)
+                    toward = (nearest - world.robot_position) if nearest is not None else np.zeros(2)
+                    toward /= max(float(np.linalg.norm(toward)), 1e-9)
+                    at_fault = bool(float(world.robot_velocity @ toward) > sc.metrics.at_fault_speed)
                 record_state()
                 break
             if np.linalg.norm(world.robot_position - world.route.goal) <= ep.goal_tolerance:

@@ -48,3 +48,18 @@ def test_declared_planner_fallbacks_are_counted() -> None:
     stack.planner = CreepPlanner(component_context(sc))
     h = ClosedLoop(sc, stack, compute_twin=False).run(0)
     assert h.fallbacks["planner_fallback"] == h.steps // 2
+
+
+def test_driving_into_a_prop_is_a_robot_at_fault_static_collision() -> None:
+    from jppd_core import config
+
+    sc = Scenario.model_validate({
+        "name": "post", "family": "test",
+        "world": {"size": [10, 6], "props": [{"shape": "disc", "center": [5.0, 3.0], "radius": 0.3}]},
+        "robot": {"start": {"fixed": [1, 3]}, "goal": {"fixed": [9, 3]}},
+    })
+    stack = build_stack(sc, Registry.load(entry_points=False), overrides={"planner": config.ComponentSpec(type="straight")})
+    h = ClosedLoop(sc, stack, compute_twin=False).run(0)
+    assert h.outcome == "collision" and h.collision_with == "static"
+    assert h.robot_at_fault is True
+    assert np.linalg.norm(h.robot_positions[-1] - [5.0, 3.0]) < 0.3 + 0.2 + 0.05

@@ -79,3 +79,25 @@ def closest_approach(d0: np.ndarray, dv: np.ndarray, h: float) -> np.ndarray:
         tau = np.where(vv > 0, -np.sum(d0 * dv, axis=-1) / vv, 0.0)
     tau = np.clip(tau, 0.0, h)
     return np.linalg.norm(d0 + dv * tau[..., None], axis=-1)
+
+
+def closest_static_point(p: np.ndarray, static_map: StaticMap) -> np.ndarray | None:
+    """(2,) [m] the point of the walls and props nearest to ``p`` (None on an empty map)."""
+    best, point = np.inf, None
+    edges = static_map.all_segments()
+    if len(edges):
+        a, b = edges[:, 0], edges[:, 1]
+        ab = b - a
+        t = np.clip(np.sum((p - a) * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-300), 0.0, 1.0)
+        q = a + t[:, None] * ab
+        d = np.linalg.norm(q - p, axis=1)
+        k = int(np.argmin(d))
+        best, point = float(d[k]), q[k]
+    for cx, cy, r in static_map.discs:
+        c = np.array([cx, cy])
+        off = p - c
+        dist = float(np.linalg.norm(off))
+        if dist - r < best:
+            best = dist - r
+            point = c + off * (r / dist) if dist > 0 else c
+    return point

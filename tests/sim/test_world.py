@@ -195,3 +195,12 @@ def test_lidar_excludes_the_robot_itself() -> None:
 def test_step_before_reset_raises() -> None:
     with pytest.raises(RuntimeError):
         World(plaza(), 0).step(np.zeros(2), 0.0)
+
+
+def test_closest_static_point_on_walls_and_discs() -> None:
+    from jppd_core.sim.geometry import closest_static_point
+    from jppd_core.types import StaticMap
+
+    m = StaticMap(segments=np.array([[[0.0, 0.0], [10.0, 0.0]]]), discs=np.array([[5.0, 3.0, 0.5]]), polygons=())
+    assert np.allclose(closest_static_point(np.array([2.0, 1.0]), m), [2.0, 0.0])
+    assert np.allclose(closest_static_point(np.array([5.0, 2.2]), m), [5.0, 2.5])
