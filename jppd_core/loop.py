@@ -361,19 +361,21 @@ class ClosedLoop:
             clear = facts["min_clearance"]
             if (clear.size and float(np.min(clear)) < 0.0) or facts["min_static_clearance"] < 0.0:
                 outcome, collision_time = "collision", world.time
+                # The velocity the robot was executing, not the one after pymunk's contact response.
+                moving = np.asarray(facts["executed"][:2], dtype=float)
                 if clear.size and float(np.min(clear)) < facts["min_static_clearance"]:
                     j = int(np.argmin(clear))
                     collision_with = f"participant:{j}"
                     toward = world.participant_positions()[j] - world.robot_position
                     toward /= max(float(np.linalg.norm(toward)), 1e-9)
-                    at_fault = bool(float(world.robot_velocity @ toward) > sc.metrics.at_fault_speed)
+                    at_fault = bool(float(moving @ toward) > sc.metrics.at_fault_speed)
                 else:
                     collision_with = "static"
                     # At fault when moving toward the wall or prop it touches (EVALUATION.md).
                     nearest = closest_static_point(world.robot_position, world.static_map)
                     toward = (nearest - world.robot_position) if nearest is not None else np.zeros(2)
                     toward /= max(float(np.linalg.norm(toward)), 1e-9)
-                    at_fault = bool(float(world.robot_velocity @ toward) > sc.metrics.at_fault_speed)
+                    at_fault = bool(float(moving @ toward) > sc.metrics.at_fault_speed)
                 record_state()
                 break
             if np.linalg.norm(world.robot_position - world.route.goal) <= ep.goal_tolerance:
