@@ -1,4 +1,4 @@
-"""The ``jppd`` command line: run | validate | plugins.
+"""The ``jppd`` command line: run | validate | plugins | bench.
 
 User errors (bad scenario, unknown component) print one line per problem and exit with code 2,
 without a traceback (``--traceback`` shows it).
@@ -61,6 +61,12 @@ def _cmd_plugins(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from jppd_core.bench import main_bench
+
+    return main_bench(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="jppd", description="Robot navigation in shared spaces: simulate, plan, evaluate.")
     parser.add_argument("--traceback", action="store_true", help="show the full traceback of user errors")
@@ -85,6 +91,27 @@ def build_parser() -> argparse.ArgumentParser:
     plugins = sub.add_parser("plugins", help="list registered components by kind with their provider")
     plugins.add_argument("--json", action="store_true")
     plugins.set_defaults(func=_cmd_plugins)
+
+    bench = sub.add_parser("bench", help="paired benchmark of methods over a suite; resumable")
+    bench.add_argument("suite", help="suite YAML file (scenarios/suites/*.yaml)")
+    bench.add_argument("--methods", help="comma-separated planner[+filter] names, e.g. straight,orca,orca+cbf_qp "
+                       "(default: the suite's list)")
+    bench.add_argument("--reference", help="reference method of the paired comparisons (default: the suite's)")
+    bench.add_argument("--seeds", help="suite seeds: a count (5 = 0-4), a list (0,2) or a range (0-4)")
+    bench.add_argument("--episodes", type=int, help="episodes per family and seed")
+    bench.add_argument("--protocol", choices=("suite", "quick", "full"), default="suite",
+                       help="suite: the file's seeds/episodes; quick: 1 x 50; full: 5 x 200 (default suite)")
+    bench.add_argument("--workers", type=int, default=1, help="parallel workers (default 1)")
+    bench.add_argument("--executor", choices=("local", "ray"), default="local",
+                       help="local process pool (default) or ray")
+    bench.add_argument("--ray-address", help="with --executor ray: an existing cluster's address "
+                       "(default: start a local instance)")
+    bench.add_argument("--out", help="output directory (default runs/SUITE_NAME); rerun to resume")
+    bench.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default 2000)")
+    bench.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    bench.add_argument("--summarize-only", action="store_true",
+                       help="run nothing; summarise the episodes already in --out")
+    bench.set_defaults(func=_cmd_bench)
     return parser
 
 
@@ -92,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "episodes", 1) is not None and getattr(args, "episodes", 1) < 1:
-        print("jppd run: --episodes: expected a positive integer", file=sys.stderr)
+        print(f"jppd {args.command}: --episodes: expected a positive integer", file=sys.stderr)
         return 2
     try:
         return int(args.func(args) or 0)

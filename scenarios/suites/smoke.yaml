@@ -2,5 +2,7 @@
 name: smoke
 seeds: [0]
 episodes: 2
+methods: [straight, orca]
+reference: orca
 families:
   - scenario: ../plaza_crossing.yaml

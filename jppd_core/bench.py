@@ -1,0 +1,448 @@
+"""Paired benchmark over a suite: ``jppd bench SUITE.yaml --methods a,b,...``.
+
+Every method runs the identical episode schedule: family f, suite seed s, episode e has episode
+seed ``200 s + e`` and hence the same participants, starts, goals, behaviours and noise for every
+method. Each episode's counterfactual twin is computed once, cached under ``OUT/twins/`` and
+shared by all methods.
+
+Files in ``OUT``:
+
+- ``episodes.jsonl``: one deterministic record per (method, family, seed, episode). Each finished
+  episode is appended (flush + fsync) as it arrives; on restart the keys already present are
+  skipped; at the end the file is rewritten sorted, so two runs give byte-identical files.
+- ``timings.jsonl``: wall-clock time and per-stage latency of each episode (never mixed into
+  the deterministic results).
+- ``run.json``: the suite and scenario fingerprints (a resumed run must match them) and one entry
+  per session (start time, methods, protocol, executor, a fingerprint of the loaded jppd code).
+- ``summary.json`` / ``summary.md``: tables and paired comparisons (``bench_report``);
+  ``timings_summary.json``; figures (``bench_figures``).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import heapq
+import json
+import os
+import re
+import sys
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Iterable, TextIO
+
+import numpy as np
+
+from jppd_core.bench_exec import EpisodeKey, FamilyRef, episode_job, make_executor, twin_job
+from jppd_core.errors import ConfigError, UserError
+from jppd_core.streams import episode_seed as derive_seed
+from jppd_core.suite import PROTOCOLS, Suite
+
+KEY_FIELDS = ("method", "family", "seed", "episode")
+
+
+def record_key(rec: dict[str, Any]) -> tuple[str, str, int, int]:
+    return (str(rec["method"]), str(rec["family"]), int(rec["seed"]), int(rec["episode"]))
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+class JsonlStore:
+    """An append-only JSON-lines file keyed by (method, family, seed, episode).
+
+    Loading keeps every complete line and drops a torn last line (a run killed mid-write), so a
+    finished result is never lost and a half-written one is redone.
+    """
+
+    def __init__(self, path: Path, repair: bool = True):
+        self.path = path
+        self.rows: dict[tuple[str, str, int, int], dict[str, Any]] = {}
+        self._fh: TextIO | None = None
+        if path.exists():
+            text = path.read_text()
+            good, torn = [], False
+            for line in text.splitlines(keepends=True):
+                try:
+                    if not line.endswith("\n"):
+                        raise ValueError("torn line")
+                    row = json.loads(line)
+                    self.rows[record_key(row)] = row
+                    good.append(line)
+                except (ValueError, KeyError, TypeError):
+                    torn = True
+            if torn and repair:  # readers of a directory that a run is writing pass repair=False
+                _atomic_write(path, "".join(good))
+
+    def __contains__(self, key: tuple[str, str, int, int]) -> bool:
+        return key in self.rows
+
+    def append(self, row: dict[str, Any]) -> None:
+        if self._fh is None:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = open(self.path, "a")
+        self._fh.write(json.dumps(row, sort_keys=True) + "\n")
+        self._fh.flush()
+        os.fsync(self._fh.fileno())
+        self.rows[record_key(row)] = row
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+    def finalize(self, order: dict[str, int] | None = None) -> None:
+        """Rewrite the file sorted by (family order, method order, seed, episode)."""
+        self.close()
+        rows = sorted(self.rows.values(), key=lambda r: _sort_key(r, order))
+        _atomic_write(self.path, "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows))
+
+
+def _sort_key(r: dict[str, Any], order: dict[str, int] | None) -> tuple:
+    o = order or {}
+    return (o.get("f:" + str(r["family"]), 10**6), str(r["family"]), o.get("m:" + str(r["method"]), 10**6),
+            str(r["method"]), int(r["seed"]), int(r["episode"]))
+
+
+class TwinCache:
+    """Counterfactual twins on disk, one ``.npz`` per (family, episode seed)."""
+
+    def __init__(self, root: Path):
+        self.root = root
+
+    def path(self, fam: FamilyRef, episode_seed: int) -> Path:
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "_", fam.label)
+        return self.root / f"{safe}-{fam.fingerprint}" / f"{episode_seed:06d}.npz"
+
+    def load(self, fam: FamilyRef, episode_seed: int) -> dict[str, np.ndarray] | None:
+        p = self.path(fam, episode_seed)
+        if not p.exists():
+            return None
+        try:
+            with np.load(p) as z:
+                return {k: z[k].copy() for k in ("positions", "velocities", "active")}
+        except (OSError, ValueError, KeyError):
+            return None  # a torn file: recompute
+
+    def save(self, fam: FamilyRef, episode_seed: int, twin: dict[str, np.ndarray]) -> None:
+        p = self.path(fam, episode_seed)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        tmp = p.with_name(f".{p.stem}.tmp.npz")
+        np.savez(tmp, **twin)
+        os.replace(tmp, p)
+
+
+@dataclass
+class BenchPlan:
+    """What a bench run covers."""
+
+    suite: Suite
+    methods: list[str]
+    seeds: tuple[int, ...]
+    episodes: int
+    reference: str
+    out: Path
+    protocol: str = "suite"
+
+    def families(self) -> list[FamilyRef]:
+        return [FamilyRef(f.label, f.scenario_path, f.overrides, f.fingerprint) for f in self.suite.families]
+
+    def order(self) -> dict[str, int]:
+        o = {f"f:{f.label}": i for i, f in enumerate(self.suite.families)}
+        o.update({f"m:{m}": i for i, m in enumerate(self.methods)})
+        return o
+
+    def manifest(self) -> dict[str, Any]:
+        return {"suite": self.suite.name, "suite_file": self.suite.path,
+                "families": {f.label: {"fingerprint": f.fingerprint, "scenario": f.scenario_path,
+                                       "overrides": list(f.overrides), "sweep_key": f.sweep_key,
+                                       "sweep_value": f.sweep_value} for f in self.suite.families}}
+
+    def schedule(self) -> list[tuple[FamilyRef, int, int, int]]:
+        """(family, seed, episode, episode seed) in the order they run: episode-major, so an
+        interrupted campaign has the same episodes for every method and family."""
+        fams = self.families()
+        out = []
+        for s in self.seeds:
+            for e in range(self.episodes):
+                for i, fam in enumerate(fams):
+                    stride = self.suite.families[i].scenario.seeds.episode_stride
+                    out.append((fam, s, e, derive_seed(s, e, stride)))
+        return out
+
+
+def code_fingerprint() -> str:
+    """sha256 (16 hex) of the source of every loaded ``jppd*`` module (core and plugins).
+
+    Recorded per session in ``run.json``: a resumed campaign whose code changed says so.
+    """
+    h = hashlib.sha256()
+    for name in sorted(sys.modules):
+        mod = sys.modules[name]
+        path = getattr(mod, "__file__", None)
+        if name.split(".")[0].startswith("jppd") and path and path.endswith(".py") and os.path.exists(path):
+            h.update(name.encode())
+            h.update(Path(path).read_bytes())
+    return h.hexdigest()[:16]
+
+
+def check_manifest(plan: BenchPlan, session: dict[str, Any] | None = None) -> None:
+    """Write ``OUT/run.json``, or check that an existing one describes the same scenarios.
+
+    Raises:
+        ConfigError: a family of the same label now resolves to a different scenario.
+    """
+    path = plan.out / "run.json"
+    new = plan.manifest()
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except ValueError:
+            old = {}
+        clash = [lab for lab, f in new["families"].items()
+                 if lab in old.get("families", {}) and old["families"][lab].get("fingerprint") != f["fingerprint"]]
+        if clash:
+            raise ConfigError([f"{path}: family {lab!r} was run with a different scenario (fingerprint "
+                               f"{old['families'][lab]['fingerprint']} != {new['families'][lab]['fingerprint']}); "
+                               f"expected the same scenarios when resuming, or a fresh --out directory"
+                               for lab in clash])
+        fams = dict(old.get("families", {}))
+        fams.update(new["families"])
+        new["families"] = fams
+        new["sessions"] = list(old.get("sessions", []))
+        codes = {x.get("code") for x in new["sessions"]}
+        if session is not None and codes and session.get("code") not in codes:
+            print(f"warning: the jppd code differs from the earlier session(s) of {plan.out} "
+                  f"(code fingerprint {session.get('code')} vs {sorted(c for c in codes if c)}); "
+                  f"results already there were made with the earlier code", file=sys.stderr)
+    if session is not None:
+        new.setdefault("sessions", []).append(session)
+    plan.out.mkdir(parents=True, exist_ok=True)
+    _atomic_write(path, json.dumps(new, indent=2, sort_keys=True) + "\n")
+
+
+@dataclass
+class Progress:
+    """Done/total with an estimated time left, printed to ``stream``."""
+
+    total: int
+    stream: TextIO | None = sys.stderr
+    done: int = 0
+    started: float = field(default_factory=time.perf_counter)
+
+    def tick(self, text: str) -> None:
+        self.done += 1
+        if self.stream is None:
+            return
+        elapsed = time.perf_counter() - self.started
+        left = elapsed / self.done * (self.total - self.done)
+        print(f"[{self.done}/{self.total}] {text} ({_dur(elapsed)} elapsed, about {_dur(left)} left)",
+              file=self.stream, flush=True)
+
+
+def _dur(s: float) -> str:
+    s = int(round(s))
+    return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
+
+
+def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sys.stderr,
+             max_new: int | None = None) -> dict[str, int]:
+    """Run every (method, family, seed, episode) of ``plan`` not already in ``OUT/episodes.jsonl``.
+
+    Args:
+        plan: the run.
+        executor: from ``bench_exec.make_executor``.
+        progress_stream: where progress lines go (None: silent).
+        max_new: stop after this many new episodes (tests use it to simulate an interruption).
+    Returns:
+        ``{"done_before": n, "ran": n, "total": n}``.
+    """
+    check_manifest(plan, {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                          "code": code_fingerprint(), "methods": list(plan.methods),
+                          "seeds": list(plan.seeds), "episodes": plan.episodes,
+                          "executor": getattr(executor, "name", "?"),
+                          "workers": int(getattr(executor, "capacity", 1))})
+    store = JsonlStore(plan.out / "episodes.jsonl")
+    timings = JsonlStore(plan.out / "timings.jsonl")
+    twins = TwinCache(plan.out / "twins")
+    groups: deque = deque()
+    total = 0
+    for fam, s, e, es in plan.schedule():
+        todo = [m for m in plan.methods if (m, fam.label, s, e) not in store]
+        total += len(plan.methods)
+        if todo:
+            groups.append((fam, s, e, es, todo))
+    done_before = sum(1 for fam, s, e, es in plan.schedule() for m in plan.methods if (m, fam.label, s, e) in store)
+    pending = sum(len(g[4]) for g in groups)
+    progress = Progress(pending, progress_stream)
+    if progress_stream is not None:
+        print(f"{plan.suite.name}: {len(plan.methods)} method(s) x {len(plan.suite.families)} famil"
+              f"{'y' if len(plan.suite.families) == 1 else 'ies'} x {len(plan.seeds)} seed(s) x "
+              f"{plan.episodes} episode(s) = {total} episodes; {done_before} already in {plan.out}, "
+              f"{pending} to run on {executor.name}", file=progress_stream, flush=True)
+    # ready episode jobs, ordered by their place in the schedule (episode-major, then method)
+    ready: list[tuple[int, int, EpisodeKey, FamilyRef, int, dict]] = []
+    inflight: dict[Any, tuple] = {}
+    workers = max(1, int(getattr(executor, "capacity", 1)))
+    capacity = workers + 1 if workers > 1 else 1  # one queued job keeps parallel workers busy
+    method_index = {m: i for i, m in enumerate(plan.methods)}
+    gi = 0
+    ran = 0
+
+    def queue(g: int, fam: FamilyRef, s: int, e: int, es: int, todo: list[str], twin: dict) -> None:
+        for m in todo:
+            heapq.heappush(ready, (g, method_index[m], EpisodeKey(m, fam.label, s, e), fam, es, twin))
+
+    def collect(h: Any) -> None:
+        nonlocal ran
+        info = inflight.pop(h)
+        try:
+            result = executor.result(h)
+        except Exception as exc:
+            what = (f"the twin of {info[2].label} episode seed {info[5]}" if info[0] == "twin"
+                    else f"{info[1].method} on {info[1].family} seed {info[1].seed} episode {info[1].episode}")
+            raise RuntimeError(f"jppd bench: {what} failed: {type(exc).__name__}: {exc}; finished episodes "
+                               f"are kept in {plan.out}, rerun to resume") from exc
+        if info[0] == "twin":
+            _, g, fam, s, e, es, todo = info
+            twins.save(fam, es, result)
+            queue(g, fam, s, e, es, todo, result)
+            return
+        _, key, fam, es = info
+        record, timing = result
+        timings.append(timing)
+        store.append(record)
+        ran += 1
+        progress.tick(f"{key.method} {key.family} seed {key.seed} episode {key.episode} "
+                      f"(episode seed {es}): {_outcome(record)}")
+
+    try:
+        while groups or ready or inflight:
+            while len(inflight) < capacity and (ready or groups):
+                if max_new is not None and ran + sum(1 for v in inflight.values() if v[0] == "ep") >= max_new:
+                    break
+                if ready:  # finish started episodes before starting new twins
+                    _, _, key, fam, es, twin = heapq.heappop(ready)
+                    inflight[executor.submit(episode_job, key, fam, es, twin)] = ("ep", key, fam, es)
+                    continue
+                if not groups:
+                    break
+                fam, s, e, es, todo = groups.popleft()
+                gi += 1
+                twin = twins.load(fam, es)
+                if twin is None:
+                    inflight[executor.submit(twin_job, fam, es)] = ("twin", gi - 1, fam, s, e, es, todo)
+                else:
+                    queue(gi - 1, fam, s, e, es, todo, twin)
+            if not inflight:
+                break
+            for h in executor.wait_any(list(inflight)):
+                collect(h)
+                if max_new is not None and ran >= max_new:
+                    groups.clear()
+                    ready.clear()
+    except KeyboardInterrupt:
+        # keep what finished while the interrupt arrived, then let it propagate
+        for h in executor.done_now(list(inflight)):
+            try:
+                collect(h)
+            except Exception:
+                pass
+        raise
+    finally:
+        store.finalize(plan.order())
+        timings.finalize(plan.order())
+    return {"done_before": done_before, "ran": ran, "total": total}
+
+
+def _outcome(rec: dict[str, Any]) -> str:
+    for k in ("collision", "success", "timeout"):
+        if rec.get(k):
+            return k
+    return "?"
+
+
+def read_jsonl(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    return list(JsonlStore(path, repair=False).rows.values())
+
+
+def resolve_plan(suite: Suite, methods: list[str], seeds: tuple[int, ...] | None, episodes: int | None,
+                 reference: str | None, out: Path, protocol: str = "suite") -> BenchPlan:
+    """Combine the suite's defaults, ``--protocol`` and explicit ``--seeds/--episodes``.
+
+    Raises:
+        UserError: a reference that is not among the methods, or more than 200 episodes.
+    """
+    if protocol == "suite":
+        p_seeds, p_eps = tuple(suite.spec.seeds), suite.spec.episodes
+    elif protocol in PROTOCOLS:
+        p_seeds, p_eps = PROTOCOLS[protocol]
+    else:
+        raise UserError([f"--protocol: found {protocol!r}; expected suite, {', '.join(PROTOCOLS)}"])
+    seeds = seeds if seeds is not None else p_seeds
+    episodes = episodes if episodes is not None else p_eps
+    stride = min(f.scenario.seeds.episode_stride for f in suite.families)
+    if episodes > stride:
+        raise UserError([f"--episodes: found {episodes}; expected at most {stride} (the episode stride: "
+                         f"more would reuse the next seed's episode seeds)"])
+    ref = reference or suite.spec.reference
+    if ref is None or ref not in methods:
+        if reference is not None:
+            raise UserError([f"--reference: found {reference!r}; expected one of the methods "
+                             f"({', '.join(methods)})"])
+        ref = methods[0]
+    return BenchPlan(suite, methods, tuple(seeds), int(episodes), ref, out, protocol)
+
+
+def check_methods(methods: Iterable[str]) -> None:
+    """Fail before any work when a planner or filter name is not registered."""
+    from jppd_core.registry import Registry
+    from jppd_core.suite import split_method
+
+    registry = Registry.load()
+    for m in methods:
+        planner, filt = split_method(m)
+        registry.info("planner", planner)
+        if filt is not None:
+            registry.info("safety_filter", filt)
+
+
+def main_bench(args: Any) -> int:
+    """The ``jppd bench`` command (arguments from ``cli.build_parser``)."""
+    from jppd_core import bench_report
+    from jppd_core.suite import load_suite, parse_methods, parse_seeds
+
+    suite = load_suite(args.suite)
+    methods = parse_methods(args.methods, suite)
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else None
+    if args.episodes is not None and args.episodes < 1:
+        raise UserError(["--episodes: expected a positive integer"])
+    out = Path(args.out) if args.out else Path("runs") / suite.name
+    plan = resolve_plan(suite, methods, seeds, args.episodes, args.reference, out, args.protocol)
+    if plan.reference != (args.reference or suite.spec.reference):
+        print(f"note: reference method {plan.reference} (the suite's is not among --methods)", file=sys.stderr)
+    if any(s >= 5 for s in plan.seeds):
+        print(f"note: seeds {[s for s in plan.seeds if s >= 5]} give episode seeds >= 1000 (the tuning "
+              f"range, EVALUATION.md)", file=sys.stderr)
+    if not args.summarize_only:
+        check_methods(methods)
+        executor = make_executor(args.executor, max(1, args.workers), getattr(args, "ray_address", None))
+        try:
+            stats = run_plan(plan, executor)
+        finally:
+            executor.shutdown()
+        print(f"ran {stats['ran']} episode(s); {stats['done_before']} were already done", file=sys.stderr)
+    report = bench_report.write_report(plan, n_boot=args.n_boot, figures=not args.no_figures)
+    print(report["text"])
+    print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json, summary.md, "
+          f"timings_summary.json{', figures' if not args.no_figures else ''})", file=sys.stderr)
+    return 0

@@ -1,0 +1,327 @@
+"""Benchmark jobs and the executors that run them (serial, process pool, Ray).
+
+A job is a plain picklable description: either the counterfactual twin of one episode
+(``twin_job``) or one method on one episode with that twin (``episode_job``). Workers load the
+scenario and build the stack themselves (cached per process), pin torch/BLAS threads to 1 and
+return plain dicts, so the same job gives the same record on any executor and worker count.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+import numpy as np
+
+from jppd_core.history import ParticipantTrace
+
+# Thread pools of BLAS / OpenMP / torch: one thread per worker, so results and timings do not
+# depend on how many workers share the machine.
+THREAD_ENV: dict[str, str] = {
+    "OMP_NUM_THREADS": "1",
+    "OPENBLAS_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "NUMEXPR_NUM_THREADS": "1",
+    "VECLIB_MAXIMUM_THREADS": "1",
+    "BLIS_NUM_THREADS": "1",
+}
+
+# Latency histogram: log-spaced bins of ratio 1.02 (about 1 % resolution) from 1 us.
+_HIST_BASE_S = 1e-6
+_HIST_LOG_RATIO = float(np.log(1.02))
+
+
+@dataclass(frozen=True)
+class FamilyRef:
+    """How a worker rebuilds a suite family: scenario file, overrides, expected fingerprint."""
+
+    label: str
+    scenario_path: str
+    overrides: tuple[str, ...]
+    fingerprint: str
+
+
+@dataclass(frozen=True)
+class EpisodeKey:
+    """The identity of one result: (method, family, seed, episode)."""
+
+    method: str
+    family: str
+    seed: int
+    episode: int
+
+    def as_tuple(self) -> tuple[str, str, int, int]:
+        return (self.method, self.family, self.seed, self.episode)
+
+
+def pin_threads() -> None:
+    """Worker initialiser: one BLAS/OpenMP/torch thread (env vars before any import uses them)."""
+    os.environ.update(THREAD_ENV)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
+
+
+class _WorkerCache:
+    """Per-process cache of the registry, scenarios and stacks (stacks are reset every episode)."""
+
+    def __init__(self) -> None:
+        self.registry: Any = None
+        self.scenarios: dict[tuple[str, tuple[str, ...]], Any] = {}
+        self.stacks: dict[tuple[str, str], Any] = {}
+
+    def scenario(self, fam: FamilyRef) -> Any:
+        from jppd_core.errors import ConfigError
+        from jppd_core.scenario_loading import load_scenario
+        from jppd_core.suite import scenario_fingerprint
+
+        key = (fam.scenario_path, fam.overrides)
+        if key not in self.scenarios:
+            sc = load_scenario(fam.scenario_path, fam.overrides)
+            if scenario_fingerprint(sc) != fam.fingerprint:
+                raise ConfigError([f"{fam.scenario_path}: the scenario changed while the benchmark ran "
+                                   f"(fingerprint {scenario_fingerprint(sc)} != {fam.fingerprint}); "
+                                   f"expected an unchanged file"])
+            self.scenarios[key] = sc
+        return self.scenarios[key]
+
+    def stack(self, fam: FamilyRef, method: str) -> Any:
+        from jppd_core import config
+        from jppd_core.loop import build_stack
+        from jppd_core.registry import Registry
+        from jppd_core.suite import split_method
+
+        key = (fam.label, method)
+        if key not in self.stacks:
+            if self.registry is None:
+                self.registry = Registry.load()
+            planner, filt = split_method(method)
+            overrides = {"planner": config.ComponentSpec(type=planner)}
+            if filt is not None:
+                overrides["safety_filter"] = config.ComponentSpec(type=filt)
+            self.stacks[key] = build_stack(self.scenario(fam), self.registry, overrides=overrides)
+            pin_threads()  # a plugin may have imported torch while building
+        return self.stacks[key]
+
+
+_CACHE: _WorkerCache | None = None
+
+
+def _cache() -> _WorkerCache:
+    global _CACHE
+    if _CACHE is None:
+        _CACHE = _WorkerCache()
+    return _CACHE
+
+
+def twin_job(fam: FamilyRef, episode_seed: int) -> dict[str, np.ndarray]:
+    """The counterfactual twin of one episode as arrays (positions, velocities, active)."""
+    from jppd_core.loop import simulate_participants
+
+    trace = simulate_participants(_cache().scenario(fam), episode_seed, mode="twin")
+    return {"positions": trace.positions, "velocities": trace.velocities, "active": trace.active}
+
+
+def latency_histogram(samples_s: np.ndarray) -> dict[str, int]:
+    """Sparse log-bin histogram ``{bin: count}`` of latencies [s] (bin i covers 1.02^i us)."""
+    x = np.asarray(samples_s, dtype=float).ravel()
+    x = x[np.isfinite(x) & (x > 0)]
+    if x.size == 0:
+        return {}
+    idx = np.floor(np.log(np.maximum(x, _HIST_BASE_S) / _HIST_BASE_S) / _HIST_LOG_RATIO).astype(int)
+    bins, counts = np.unique(idx, return_counts=True)
+    return {str(int(b)): int(c) for b, c in zip(bins, counts)}
+
+
+def histogram_quantile(hist: dict[str, int], q: float) -> float | None:
+    """Quantile ``q`` in [0, 1] of a merged latency histogram, in ms (bin geometric centre)."""
+    if not hist:
+        return None
+    bins = np.array(sorted(int(b) for b in hist))
+    counts = np.array([hist[str(b)] for b in bins], dtype=float)
+    cum = np.cumsum(counts)
+    i = int(np.searchsorted(cum, q * cum[-1], side="left"))
+    i = min(i, len(bins) - 1)
+    return float(_HIST_BASE_S * np.exp((bins[i] + 0.5) * _HIST_LOG_RATIO) * 1e3)
+
+
+def episode_job(key: EpisodeKey, fam: FamilyRef, episode_seed: int,
+                twin: dict[str, np.ndarray]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run one method on one episode with the shared twin.
+
+    Returns:
+        (record, timing): the deterministic episode record (``runner.episode_record`` plus the
+        method, suite family and scenario fingerprint) and its wall-clock timings.
+    """
+    from jppd_core.loop import ClosedLoop
+    from jppd_core.metrics import latency_summary
+    from jppd_core.runner import episode_record
+
+    cache = _cache()
+    scenario = cache.scenario(fam)
+    stack = cache.stack(fam, key.method)
+    trace = ParticipantTrace(positions=twin["positions"], velocities=twin["velocities"], active=twin["active"])
+    started = time.perf_counter()
+    history = ClosedLoop(scenario, stack).run(episode_seed, twin=trace)
+    wall = time.perf_counter() - started
+    record = episode_record(history, scenario, key.seed, key.episode)
+    record.update({"method": key.method, "family": fam.label, "scenario_family": scenario.family,
+                   "fingerprint": fam.fingerprint})
+    timing = {"method": key.method, "family": fam.label, "seed": key.seed, "episode": key.episode,
+              "episode_seed": episode_seed, "wall_s": wall, "steps": int(len(history.times)),
+              "stages": latency_summary(history),
+              "hist": {s: latency_histogram(v) for s, v in sorted(history.latencies.items())}}
+    return record, timing
+
+
+# ------------------------------------------------------------------------------- executors
+class SerialExecutor:
+    """Runs each job in this process when submitted (one worker, no pickling)."""
+
+    name = "serial"
+    capacity = 1
+
+    def __init__(self) -> None:
+        pin_threads()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as exc:  # surfaced by result(), like a pool's future
+            if isinstance(exc, KeyboardInterrupt):
+                raise
+            fut.set_exception(exc)
+        return fut
+
+    def wait_any(self, handles: list[Any]) -> list[Any]:
+        return list(handles)
+
+    def done_now(self, handles: list[Any]) -> list[Any]:
+        return list(handles)
+
+    @staticmethod
+    def result(handle: Any) -> Any:
+        return handle.result()
+
+    def shutdown(self) -> None:
+        pass
+
+
+class ProcessExecutor:
+    """A process pool (spawned workers, threads pinned by the initialiser)."""
+
+    name = "local"
+
+    def __init__(self, workers: int):
+        os.environ.update(THREAD_ENV)  # spawned children inherit it before importing numpy
+        self.capacity = workers
+        self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                           initializer=pin_threads)
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
+        return self.pool.submit(fn, *args)
+
+    def wait_any(self, handles: list[Any]) -> list[Any]:
+        done, _ = cf.wait(handles, return_when=cf.FIRST_COMPLETED)
+        return list(done)
+
+    def done_now(self, handles: list[Any]) -> list[Any]:
+        return [h for h in handles if h.done() and not h.cancelled()]
+
+    @staticmethod
+    def result(handle: Any) -> Any:
+        return handle.result()
+
+    def shutdown(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _ray_call(fn: Callable[..., Any], *args: Any) -> Any:
+    pin_threads()
+    return fn(*args)
+
+
+class RayExecutor:
+    """The same jobs as Ray tasks (one CPU each).
+
+    Args:
+        workers: CPUs of a local instance (ignored with ``address``).
+        address: an existing cluster (``ray.init(address=...)``); None starts a local instance with
+            usage stats and dashboard off on the loopback address.
+    Raises:
+        UserError: ray is not installed.
+    """
+
+    name = "ray"
+
+    def __init__(self, workers: int, address: str | None = None):
+        try:
+            import ray
+        except ImportError:
+            from jppd_core.errors import UserError
+
+            raise UserError(["--executor ray: the ray package is not installed; "
+                             "install it with `pip install 'ray[default]'`"]) from None
+        self.ray = ray
+        self.capacity = workers
+        self._refs: dict[int, tuple[dict, Any]] = {}
+        os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
+        runtime_env = {"env_vars": {**THREAD_ENV, "RAY_USAGE_STATS_ENABLED": "0"}}
+        self.started = not ray.is_initialized()
+        if self.started:
+            if address:
+                ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
+                         log_to_driver=False, runtime_env=runtime_env, configure_logging=False)
+        if address:
+            self.capacity = max(1, int(ray.cluster_resources().get("CPU", workers)))
+        self.remote = ray.remote(num_cpus=1, max_retries=0)(_ray_call)
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
+        # a twin shared by several method jobs goes to the object store once (Ray passes the
+        # value of a top-level ObjectRef argument to the task)
+        return self.remote.remote(fn, *(self._put(a) if isinstance(a, dict) else a for a in args))
+
+    def _put(self, value: dict) -> Any:
+        key = id(value)
+        hit = self._refs.get(key)
+        if hit is None or hit[0] is not value:
+            hit = (value, self.ray.put(value))
+            self._refs[key] = hit
+            while len(self._refs) > 64:
+                self._refs.pop(next(iter(self._refs)))
+        return hit[1]
+
+    def wait_any(self, handles: list[Any]) -> list[Any]:
+        done, _ = self.ray.wait(list(handles), num_returns=1)
+        return list(done)
+
+    def done_now(self, handles: list[Any]) -> list[Any]:
+        if not handles:
+            return []
+        done, _ = self.ray.wait(list(handles), num_returns=len(handles), timeout=0)
+        return list(done)
+
+    def result(self, handle: Any) -> Any:
+        return self.ray.get(handle)
+
+    def shutdown(self) -> None:
+        if self.started:
+            self.ray.shutdown()
+
+
+def make_executor(kind: str, workers: int, ray_address: str | None = None) -> Any:
+    """``local`` (process pool; serial with one worker) or ``ray``."""
+    if kind == "ray":
+        return RayExecutor(workers, ray_address)
+    if kind != "local":
+        from jppd_core.errors import UserError
+
+        raise UserError([f"--executor: found {kind!r}; expected local or ray"])
+    return SerialExecutor() if workers <= 1 else ProcessExecutor(workers)
