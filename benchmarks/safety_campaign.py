@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from jppd_core.history import history_digest
+
 REPO = Path(__file__).resolve().parents[1]
 FAMILIES = ("corridor_bottleneck", "blind_corner", "plaza_crossing")
 FIGURES: dict[int, dict[str, Any]] = {
@@ -49,32 +51,6 @@ _CACHE: dict[tuple, Any] = {}
 
 
 # ----------------------------------------------------------------------------------- episodes
-def history_digest(h: Any) -> str:
-    """sha256 over every recorded field of an EpisodeHistory except wall-clock latencies."""
-    m = hashlib.sha256()
-
-    def feed(v: Any) -> None:
-        if isinstance(v, np.ndarray):
-            m.update(str((v.shape, v.dtype)).encode())
-            m.update(np.ascontiguousarray(v).tobytes())
-        elif isinstance(v, dict):
-            for k in sorted(v, key=str):
-                m.update(repr(k).encode())
-                feed(v[k])
-        elif isinstance(v, (list, tuple)):
-            m.update(b"[")
-            for x in v:
-                feed(x)
-            m.update(b"]")
-        elif hasattr(v, "__dict__"):
-            feed(vars(v))
-        else:
-            m.update(repr(v).encode())
-
-    feed({k: v for k, v in vars(h).items() if k != "latencies"})
-    return m.hexdigest()
-
-
 def _scenario(family: str, faults_file: str | None) -> Any:
     from jppd_core.scenario_loading import load_scenario
 

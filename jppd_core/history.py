@@ -8,6 +8,7 @@ runs to the time limit, so its arrays may be longer.
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -110,3 +111,29 @@ class EpisodeHistory:
     @property
     def duration(self) -> float:
         return float(self.times[-1] - self.times[0])
+
+
+def history_digest(h: "EpisodeHistory") -> str:
+    """sha256 over every recorded field of an EpisodeHistory except wall-clock latencies."""
+    m = hashlib.sha256()
+
+    def feed(v: Any) -> None:  # the same value always feeds the same bytes
+        if isinstance(v, np.ndarray):
+            m.update(str((v.shape, v.dtype)).encode())
+            m.update(np.ascontiguousarray(v).tobytes())
+        elif isinstance(v, dict):
+            for k in sorted(v, key=str):
+                m.update(repr(k).encode())
+                feed(v[k])
+        elif isinstance(v, (list, tuple)):
+            m.update(b"[")
+            for x in v:
+                feed(x)
+            m.update(b"]")
+        elif hasattr(v, "__dict__"):
+            feed(vars(v))
+        else:
+            m.update(repr(v).encode())
+
+    feed({k: v for k, v in vars(h).items() if k != "latencies"})
+    return m.hexdigest()

@@ -7,7 +7,6 @@ light scenario (the full campaigns on the shared-space families are marked ``slo
 
 from __future__ import annotations
 
-import hashlib
 import math
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from jppd_core.history import history_digest
 from jppd_core.config import Scenario
 from jppd_core.fault_injection import FaultInjector, fault_hooks
 from jppd_core.faults import FaultHooks
@@ -54,29 +54,7 @@ def run(scenario: Scenario, registry: Registry, seed: int, **kw: Any) -> tuple[A
     return loop.run(seed), loop
 
 
-def digest(h: Any) -> str:
-    """sha256 over every field of an EpisodeHistory except the wall-clock latencies."""
-    m = hashlib.sha256()
-
-    def feed(v: Any) -> None:
-        if isinstance(v, np.ndarray):
-            m.update(str((v.shape, v.dtype)).encode() + np.ascontiguousarray(v).tobytes())
-        elif isinstance(v, dict):
-            for k in sorted(v, key=str):
-                m.update(repr(k).encode())
-                feed(v[k])
-        elif isinstance(v, (list, tuple)):
-            for x in v:
-                feed(x)
-            m.update(b"|")
-        elif hasattr(v, "__dict__"):
-            feed(vars(v))
-        else:
-            m.update(repr(v).encode())
-
-    feed({k: v for k, v in vars(h).items() if k != "latencies"})
-    return m.hexdigest()
-
+digest = history_digest  # sha256 over every field except the wall-clock latencies
 
 def scan(stamp: float = 1.0, beams: int = 400) -> LidarScan:
     return LidarScan(stamp, np.linspace(-np.pi, np.pi, beams, endpoint=False), np.full(beams, 5.0), 0.03, 12.0)
