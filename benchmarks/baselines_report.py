@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
 from collections import Counter
 from pathlib import Path
 
@@ -55,7 +56,14 @@ def main() -> int:
     ]
     header += [f"| {f} | " + " | ".join(str(counts.get((f, m), 0)) for m in methods) + " |" for f in families]
     body = (args.run_dir / "summary.md").read_text().split("\n", 1)[1]
-    OUT.write_text("\n".join(header) + "\n" + body)
+    figures = OUT.with_suffix("")  # docs/results/baselines/
+    figures.mkdir(exist_ok=True)
+    footer = ["", "## Figures", "", "Copied from the run directory (`jppd bench` writes them beside `summary.md`):", ""]
+    for name, caption in (("rates_vs_obstacles", "success and collision against obstacle count"),
+                          ("latency", "per-stage latency"), ("clearance", "clearance distributions")):
+        shutil.copyfile(args.run_dir / f"{name}.png", figures / f"{name}.png")
+        footer.append(f"![{caption}](baselines/{name}.png)")
+    OUT.write_text("\n".join(header) + "\n" + body.rstrip("\n") + "\n" + "\n".join(footer) + "\n")
     print(f"wrote {OUT} ({len(episodes)} episodes)")
     return 0
 
