@@ -16,7 +16,8 @@ import pytest
 from jppd_core.config import Scenario
 from jppd_core.faults import FaultHooks
 from jppd_core.interfaces import Planner, SafetyFilter, Tracker
-from jppd_core.loop import ClosedLoop, LocalizationMonitor, Watchdogs, build_stack
+from jppd_core.loop import ClosedLoop, build_stack
+from jppd_core.watchdogs import LocalizationMonitor, Watchdogs
 from jppd_core.registry import Registry
 from jppd_core.sim.world import World
 from jppd_core.types import Command, FilterResult, Plan, Tracks
