@@ -51,9 +51,13 @@ GOAL_REACHED_M = 0.3
 PERSONAL_SPACE_M = 0.05  # [m] added to every radius in the participants' avoidance
 LANE_OFFSET_M = 0.5  # [m] corridor followers aim this far right of their target
 JITTER_MPS = {"pedestrian": 0.05, "cart": 0.01, "wheelchair": 0.01}  # preferred-velocity jitter std
-ACCEL_LIMIT_MPS2 = {"cart": 1.0, "wheelchair": 1.2}  # pedestrians change velocity freely
+# [m/s^2] bound on each class's velocity change per control period. Pedestrians start, stop and
+# side-step at about 1-1.5 m/s^2 in normal walking; without a bound ORCA changes a velocity by up
+# to 1 m/s in one 0.1 s step (10 m/s^2), which no barrier on tracked velocities can anticipate.
+ACCEL_LIMIT_MPS2 = {"pedestrian": 1.5, "obstacle": 1.5, "cart": 1.0, "wheelchair": 1.2}
 ROBOT_RESPONSIBILITY = 0.5  # participants expect the robot to do its half, as with each other
 STANDING_SPEED = 0.1  # [m/s] below this the robot is seen as standing
+SPAWN_CLEARANCE_M = 0.2  # [m] a participant enters only when its spawn point is this clear of everyone
 
 
 def _count_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, data: dict) -> None:
@@ -278,14 +282,32 @@ class World:
             should = (not self.left[i]) and (sp.motion_models[i] == "scripted" or t >= sp.spawn_times[i])
             if sp.motion_models[i] == "recorded":  # present only while recorded
                 should = bool(recorded_active[i - self.recorded_rows[0]])
+            timed = sp.motion_models[i] in ("scripted", "recorded")
+            if should and not self.active[i] and not timed and self._spawn_blocked(i):
+                should = False  # someone stands on the spawn point: enter once it is clear
             if should and not self.active[i]:
                 self.active[i] = True
-                timed = sp.motion_models[i] in ("scripted", "recorded")
                 self.shapes[i].filter = pymunk.ShapeFilter(group=1) if timed else pymunk.ShapeFilter()
             elif not should and self.active[i]:
                 self.active[i] = False
                 self.shapes[i].filter = NOTHING
                 self.bodies[i].velocity = (0.0, 0.0)
+
+    def _spawn_blocked(self, i: int) -> bool:
+        """True when participant i's spawn disc is within SPAWN_CLEARANCE_M of the robot or anyone present.
+
+        Without this a participant could appear on top of the robot (or another person) from
+        behind a door or a corner: a collision no planner could avoid or cause.
+        """
+        p = np.asarray(self.bodies[i].position, float)
+        r = self.specs.radii[i] + SPAWN_CLEARANCE_M
+        if self.robot_present and np.linalg.norm(p - self.robot_position) < r + self.scenario.robot.radius:
+            return True
+        others = np.flatnonzero(self.active)
+        if not len(others):
+            return False
+        gaps = np.linalg.norm(self.participant_positions()[others] - p, axis=1) - self.specs.radii[others]
+        return bool(np.any(gaps < r))
 
     # ------------------------------------------------------------------------------ perception
     def _participant_perception(self, pos: np.ndarray, vel: np.ndarray, radii: np.ndarray) -> np.ndarray:
@@ -423,7 +445,7 @@ class World:
                                         segments=self._segments, active=present)
             new[sf_rows] = v[sf_rows]
         decided = new[1:]
-        # Carts and wheelchairs are heavier and smoother: their velocity changes are bounded.
+        # Everyone's velocity changes are bounded by their class (carts and wheelchairs smoother).
         limited = np.isfinite(self.accel_limits)
         if limited.any():
             dv = decided[limited] - vel[1:][limited]

@@ -11,7 +11,7 @@
 | `max_participants` | 16 | - | nearest participants given a barrier row (rows are preallocated) |
 | `max_static` | 16 | - | nearest static segments / discs given a barrier row |
 | `participant_accel` | 1.5 | m/s^2 | bound on a participant's acceleration (turning or speeding up) for classes not in `class_accel` |
-| `class_accel` | pedestrian 1.5, wheelchair 1.0, cart 1.0 | m/s^2 | the bound per tracked class (`Tracks.classes`) |
+| `class_accel` | pedestrian 1.5, wheelchair 1.2, cart 1.0 | m/s^2 | the bound per tracked class (`Tracks.classes`); the simulator's own limits (`jppd_core.sim.world.ACCEL_LIMIT_MPS2`) |
 | `velocity_sigmas` | 2.0 | - | standard deviations of the tracked velocity (`Tracks.covariances`, along the barrier normal) added to a participant's closing speed |
 | `brake_decel_fraction` | 0.9 | - | time-to-brake bound: deceleration counted on, as a share of `max_accel` (<= cos(pi/16), the acceleration polygon's inscribed share); 0 turns the bound off |
 | `robust_cbf` | false | - | also use the worst-case closing speed (tracked + `velocity_sigmas` sigma + acceleration bound x control period) in the CBF row itself, not only in the time-to-brake bound (more conservative: the robot backs away from anyone walking toward it; blocks in bottlenecks, docs/results/safety.md) |
@@ -48,7 +48,7 @@ class CbfQpParams(BaseModel):
     max_participants: int = Field(16, ge=0, le=256)
     max_static: int = Field(16, ge=0, le=256)
     participant_accel: float = Field(1.5, ge=0.0, le=20.0)  # [m/s^2]
-    class_accel: dict[str, float] = Field(default_factory=lambda: {"pedestrian": 1.5, "wheelchair": 1.0, "cart": 1.0})
+    class_accel: dict[str, float] = Field(default_factory=lambda: {"pedestrian": 1.5, "wheelchair": 1.2, "cart": 1.0})
     velocity_sigmas: float = Field(2.0, ge=0.0, le=10.0)
     brake_decel_fraction: float = Field(0.9, ge=0.0, le=0.98)
     robust_cbf: bool = False

@@ -204,3 +204,56 @@ def test_closest_static_point_on_walls_and_discs() -> None:
     m = StaticMap(segments=np.array([[[0.0, 0.0], [10.0, 0.0]]]), discs=np.array([[5.0, 3.0, 0.5]]), polygons=())
     assert np.allclose(closest_static_point(np.array([2.0, 1.0]), m), [2.0, 0.0])
     assert np.allclose(closest_static_point(np.array([5.0, 2.2]), m), [5.0, 2.5])
+
+
+def doorway_scenario() -> Scenario:
+    """A pedestrian due at (4, 2) 6 s after the warm-up start, where the robot will be standing by then."""
+    return Scenario.model_validate({
+        "name": "doorway", "family": "test",
+        "world": {"size": [14, 4]},
+        "robot": {"start": {"fixed": [7.0, 2.0]}, "goal": {"fixed": [12.5, 2.0]},
+                  "min_start_goal_distance": 1.0, "keep_clear_radius": 1.0},
+        "participants": {"populations": [{
+            "class": "pedestrian", "count": 1, "speed": [1.0, 1.0], "radius": [0.25, 0.25],
+            "behaviour": "crossing", "motion_model": "orca", "spawn_time": [6.0, 6.0],
+            "start": {"min": [4.0, 1.99], "max": [4.01, 2.01]},
+            "goal": {"min": [1.0, 1.98], "max": [1.01, 2.02]}, "at_goal": "stop"}]},
+        "episode": {"time_limit": 14.0},
+    })
+
+
+def test_participant_waits_to_enter_while_the_robot_stands_on_its_spawn_point() -> None:
+    world = World(doorway_scenario(), 0)
+    world.reset()
+    while world.cycle < 0:
+        world.step(np.zeros(2), 0.0)
+    while world.time < 4.5:  # drive onto the spawn point (4, 2) and stop there
+        d = np.array([4.0, 2.0]) - world.robot_position
+        world.step(np.clip(2.0 * d, -0.8, 0.8), 0.0)
+    assert np.linalg.norm(world.robot_position - [4.0, 2.0]) < 0.1
+    assert not world.active[0]
+    while world.time < 8.0:  # well past the spawn time
+        world.step(np.zeros(2), 0.0)
+        assert not world.active[0], "spawned on top of the robot"
+    while world.time < 10.0:  # step away: now it may enter
+        world.step(np.array([0.8, 0.0]), 0.0)
+    assert world.active[0]
+
+
+def test_participants_velocity_changes_respect_their_class_acceleration_limit() -> None:
+    from jppd_core.sim.world import ACCEL_LIMIT_MPS2
+
+    world = World(plaza(), 3)
+    world.reset()
+    worst = {}
+    for _ in range(150):
+        before = world.participant_velocities()
+        d = world.route.goal - world.robot_position
+        world.step(0.8 * d / max(np.linalg.norm(d), 1e-9), 0.0)
+        change = np.linalg.norm(world.decided_velocities - before, axis=1) / world.dt
+        for c, a in zip(world.specs.classes, change, strict=True):
+            worst[c] = max(worst.get(c, 0.0), float(a))
+    assert {"pedestrian", "cart", "wheelchair"} <= set(worst)
+    for c, a in worst.items():
+        assert a <= ACCEL_LIMIT_MPS2[c] + 1e-9, (c, a)
+    assert worst["pedestrian"] > 0.5 * ACCEL_LIMIT_MPS2["pedestrian"]  # the bound is reached, not idle
