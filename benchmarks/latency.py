@@ -3,7 +3,14 @@ selection, filter) at S = 10, M = 16, N_max = 12, K = 16.
 
 Usage:
     python benchmarks/latency.py [--planner jppd] [--checkpoint PATH] [--cycles 200] [--threads 2]
-        [--steps 10] [--samples 16] [--set key=value ...] [--profile out.txt]
+        [--steps 10] [--samples 16] [--set key=value ...] [--profile out.txt] [--json out.json]
+
+    python benchmarks/latency.py --planner blade_separate --steps 10 --set predictor_steps=5
+
+For ``blade_separate`` the planner's diagnostics also carry ``predictor_network_s`` and
+``planner_network_s`` (the two stages' network time, their sum is ``network_s``); they are
+reported when present. ``--json`` writes ``{stage: {median_ms, p95_ms, p99_ms}}`` plus a
+``meta`` entry (planner, steps per stage, samples, threads, cycles, seeds).
 
 Cycles come from closed-loop plaza_crossing episodes (tuning seeds, ground-truth tracks, cbf_qp
 filter); each cycle is timed by the planner's own stage clocks and the filter's latency. The
@@ -22,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 STAGES = ("preprocess_s", "encode_s", "network_s", "guidance_s", "selection_s")
+OPTIONAL_STAGES = ("predictor_network_s", "planner_network_s")  # blade_separate's two stages
 
 
 def main() -> int:
@@ -56,13 +64,16 @@ def main() -> int:
     registry = Registry.load()
     stack = build_stack(scenario, registry, overrides={"planner": ComponentSpec(type=args.planner, params=params)})
     planner = stack.planner
-    rows: dict[str, list[float]] = {s: [] for s in (*STAGES, "planner_s", "filter_s", "cycle_s")}
+    rows: dict[str, list[float]] = {s: [] for s in (*STAGES, *OPTIONAL_STAGES, "planner_s", "filter_s", "cycle_s")}
     original = planner.plan
 
     def timed_plan(obs, tracks, forecast):
         plan = original(obs, tracks, forecast)
         for s in STAGES:
             rows[s].append(float(plan.diagnostics.get(s, 0.0)))
+        for s in OPTIONAL_STAGES:
+            if s in plan.diagnostics:  # only planners that report the stage (else the row stays empty)
+                rows[s].append(float(plan.diagnostics[s]))
         rows["planner_s"].append(planner.last_latency_s)
         return plan
 
@@ -86,8 +97,10 @@ def main() -> int:
         profiler.disable()
         with open(args.profile, "w") as f:
             pstats.Stats(profiler, stream=f).sort_stats("cumulative").print_stats(40)
-    out = {}
-    print(f"{args.planner}: S={args.steps} M={args.samples} threads={args.threads}, {args.cycles} cycles "
+    out: dict = {}
+    pred_steps = params.get("predictor_steps")
+    steps_txt = f"S={args.steps}" + (f" predictor S={pred_steps or args.steps}" if args.planner == "blade_separate" else "")
+    print(f"{args.planner}: {steps_txt} M={args.samples} threads={args.threads}, {args.cycles} cycles "
           f"(plaza_crossing, seeds 1000-{seed - 1})")
     print(f"{'stage':14s} {'median':>8s} {'p95':>8s} {'p99':>8s}  [ms]")
     for s, v in rows.items():
@@ -98,6 +111,10 @@ def main() -> int:
         out[s] = {"median_ms": q[0], "p95_ms": q[1], "p99_ms": q[2]}
         print(f"{s:14s} {q[0]:8.2f} {q[1]:8.2f} {q[2]:8.2f}")
     if args.json:
+        out["meta"] = {"planner": args.planner, "steps": args.steps,
+                       "predictor_steps": (pred_steps or args.steps) if args.planner == "blade_separate" else None,
+                       "samples": args.samples, "threads": args.threads, "cycles": args.cycles,
+                       "seeds": [1000, seed - 1], "set": list(args.set), "command": " ".join(sys.argv)}
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
 

@@ -75,19 +75,34 @@ def shortest_path_length(
         The length (see the module docstring for the accuracy), ``0.0`` when start equals goal,
         ``math.inf`` when the goal cannot be reached or start or goal is itself in collision.
     """
+    path = shortest_path(static_map, start, goal, robot_radius, bounds)
+    return math.inf if path is None else path_length(path)
+
+
+def shortest_path(
+    static_map: StaticMap,
+    start: np.ndarray,
+    goal: np.ndarray,
+    robot_radius: float,
+    bounds: tuple[float, float, float, float],
+) -> np.ndarray | None:
+    """The shortest path's waypoints (P, 2) [m], start first and goal last; None when unreachable.
+
+    Same arguments and accuracy as ``shortest_path_length``; a start equal to the goal gives (1, 2).
+    """
     r = float(robot_radius)
     s = np.asarray(start, dtype=np.float64).reshape(2)
     g = np.asarray(goal, dtype=np.float64).reshape(2)
     if r < 0 or not (np.all(np.isfinite(s)) and np.all(np.isfinite(g)) and math.isfinite(r)):
-        raise ValueError(f"shortest_path_length: finite start, goal and radius >= 0, got {s}, {g}, {r}")
+        raise ValueError(f"shortest_path: finite start, goal and radius >= 0, got {s}, {g}, {r}")
     obstacles = _Obstacles(static_map, r, bounds)
     ends = np.stack([s, g])
     if not np.all(obstacles.points_free(ends)):
-        return math.inf
+        return None
     if np.array_equal(s, g):
-        return 0.0
+        return s[None]
     if obstacles.segments_free(s[None], g[None])[0]:
-        return float(np.linalg.norm(g - s))
+        return ends
 
     verts, prev, nxt = obstacles.polygon_vertices()
     nodes = np.concatenate([ends, verts])  # 0 = start, 1 = goal
@@ -98,20 +113,24 @@ def shortest_path_length(
 
     rows, cols = _tangent_pairs(nodes, prev_all, next_all)
     if rows.size == 0:
-        return math.inf
+        return None
     free = np.zeros(rows.size, bool)
     for lo in range(0, rows.size, 4096):
         sl = slice(lo, lo + 4096)
         free[sl] = obstacles.segments_free(nodes[rows[sl]], nodes[cols[sl]])
     rows, cols = rows[free], cols[free]
     if rows.size == 0:
-        return math.inf
+        return None
     w = np.linalg.norm(nodes[rows] - nodes[cols], axis=1)
     n = nodes.shape[0]
     graph = coo_matrix((w, (rows, cols)), shape=(n, n)).tocsr()
-    dist = dijkstra(graph, directed=False, indices=0)
-    d = float(dist[1])
-    return d if math.isfinite(d) else math.inf
+    dist, pred = dijkstra(graph, directed=False, indices=0, return_predecessors=True)
+    if not math.isfinite(float(dist[1])):
+        return None
+    order = [1]
+    while order[-1] != 0:
+        order.append(int(pred[order[-1]]))
+    return nodes[order[::-1]]
 
 
 # ------------------------------------------------------------------------------------ internals

@@ -130,18 +130,34 @@ def test_guidance_scale_is_zero_below_rho0_and_ramps_to_lambda_max():
     assert flow.guidance_scale(1.0, 2.0, 0.5) == pytest.approx(2.0)
 
 
-def test_sampler_never_calls_guidance_below_rho0():
-    calls = []
+def test_sampler_evaluates_the_safety_cost_only_at_or_above_rho0(monkeypatch):
+    """S = 10 Euler steps at rho = 0, 0.1, ..., 0.9: with rho0 = 0.55 the cost is evaluated at the
+    four steps from 0.6 on, never below; with rho0 = 1 never, and the samples equal unguided ones."""
+    from jppd_joint.features import Condition
 
-    def guide(y0_hat, rho):
-        calls.append(rho)
-        return torch.zeros_like(y0_hat) if rho < 0.6 else torch.zeros_like(y0_hat)
-
-    flow.sample(lambda y, rho: torch.zeros_like(y), torch.zeros(1, 1, 1, 2), 10, guide=guide)
-    assert len(calls) == 10  # the sampler asks at every step; the scale decides
     cfg = ModelConfig(**SMALL)
-    sampler = JointSampler(JointModel(cfg), steps=10, samples=2, guidance=GuidanceSettings(rho0=0.6))
-    assert all(flow.guidance_scale(r, 1.0, sampler.guidance.rho0) == 0.0 for r in calls if r < 0.6)
+    model = JointModel(cfg)
+    n = cfg.n_max
+    valid = np.zeros(n, bool)
+    valid[:2] = True
+    start = np.zeros((n + 1, 2), np.float32)
+    start[1:3] = [[0.6, 0.1], [1.0, -0.3]]  # two people close ahead: the cost has a gradient
+    feat = np.zeros((n, 7), np.float32)
+    feat[:2, 0] = 0.3
+    cond = Condition(np.zeros(11, np.float32), np.zeros((n, cfg.history, 2), np.float32),
+                     np.ones((n, cfg.history), bool) & valid[:, None], feat, valid,
+                     np.ones((cfg.grid, cfg.grid), np.float32), np.full(n, -1), start)
+    out = {}
+    for rho0 in (0.55, 1.0):
+        sampler = JointSampler(model, steps=10, samples=3, guidance=GuidanceSettings(rho0=rho0))
+        calls = []
+        cost = sampler.cost
+        monkeypatch.setattr(sampler, "cost", lambda *a, _c=cost, _l=calls: (_l.append(1), _c(*a))[1])
+        out[rho0] = sampler.sample(cond, sampler.encode(cond), None, 0.2, torch.Generator().manual_seed(0)).joint
+        assert len(calls) == (4 if rho0 == 0.55 else 0)
+    plain = JointSampler(model, steps=10, samples=3, guidance=GuidanceSettings(kind="none"))
+    ref = plain.sample(cond, plain.encode(cond), None, 0.2, torch.Generator().manual_seed(0)).joint
+    assert np.array_equal(out[1.0], ref) and not np.array_equal(out[0.55], ref)
 
 
 def test_ddpm_noise_and_clean_estimate_are_inverse():
@@ -230,6 +246,43 @@ def test_selection_risk_over_all_does_not_trust_samples_where_people_yield():
     own = select(robot, parts, weights=SelectionWeights(risk_over="own"), **sel_kwargs)
     every = select(robot, parts, weights=SelectionWeights(risk_over="all"), **sel_kwargs)
     assert own.index == 0 and every.index == 1
+
+
+def test_selection_consistency_prefers_the_candidate_that_continues_the_motion():
+    """Two equally good plans, mirrored about the goal line: with the robot already moving to the
+    left, the consistency term picks the left one; without it the tie goes to the first."""
+    k = 6
+    t = np.arange(1, k + 1)[:, None] * 0.1
+    right = np.concatenate([t * 0.8, -t * 0.4], 1)
+    left = np.concatenate([t * 0.8, t * 0.4], 1)
+    robot = np.stack([right, left])
+    args = dict(participants=np.zeros((2, 0, k, 2)), valid=np.zeros(0, bool), radii=np.zeros(0), robot_radius=0.2,
+                goal=np.array([5.0, 0.0]), static_distance=np.full((2, k), 5.0), cv_positions=np.zeros((0, k, 2)),
+                cv_radii=np.zeros(0))
+    moving_left = np.array([0.8, 0.4])
+    off = select(robot, weights=SelectionWeights(), velocity=moving_left, **args)
+    on = select(robot, weights=SelectionWeights(w_consistency=1.0, segment_steps=5), velocity=moving_left, **args)
+    assert off.index == 0 and on.index == 1
+    assert on.parts["consistency"][1] == pytest.approx(0.0, abs=1e-12)
+    assert on.parts["consistency"][0] == pytest.approx(0.8)
+
+
+def test_selection_risk_follows_the_guidance_kind_and_adds_occupancy():
+    """``repulsion`` is the APF potential 0.5 (1/d - 1/d0)^2 of the surface distance; the DSPG
+    occupancy probabilities add softplus(alpha (p - 0.5)) per waypoint."""
+    k = 1
+    robot = np.array([[[0.0, 0.0]], [[0.0, 2.0]]])
+    person = np.array([0.65, 0.0])  # surface distance 0.65 - 0.2 - 0.25 = 0.2 m from candidate 0
+    parts = np.broadcast_to(person, (2, 1, k, 2)).copy()
+    args = dict(valid=np.array([True]), radii=np.array([0.25]), robot_radius=0.2, goal=np.array([0.0, 1.0]),
+                static_distance=np.full((2, k), 5.0), cv_positions=np.zeros((0, k, 2)), cv_radii=np.zeros(0))
+    rep = select(robot, parts, weights=SelectionWeights(risk="repulsion", influence=1.0), **args)
+    assert rep.parts["risk"][0] == pytest.approx(0.5 * (1 / 0.2 - 1.0) ** 2)
+    assert rep.parts["risk"][1] == pytest.approx(0.0)  # beyond the influence range
+    soft = select(robot, parts, weights=SelectionWeights(), **args)
+    occ = select(robot, parts, weights=SelectionWeights(), occupancy=np.array([[1.0], [0.0]]), **args)
+    assert occ.parts["risk"][0] - soft.parts["risk"][0] == pytest.approx(np.logaddexp(0, 5.0))
+    assert occ.parts["risk"][1] - soft.parts["risk"][1] == pytest.approx(np.logaddexp(0, -5.0))
 
 
 def test_selection_drops_candidates_inside_static_geometry():

@@ -27,6 +27,7 @@ class ModelConfig(BaseModel):
     | ddpm_steps | 100 | DDPM training schedule length |
     | sigma_data | 1.0 | [m] scale of the displacement targets (set from the data) |
     | occ_hidden | 128 | DSPG occupancy MLP width |
+    | role | joint | `joint` (JPPD: every row generated), `predictor` (BLADE stage 1: participant rows only, the robot row absent), `planner` (BLADE stage 2: the robot row generated, participant rows given and frozen) |
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -47,6 +48,7 @@ class ModelConfig(BaseModel):
     ddpm_steps: int = Field(100, ge=2)
     sigma_data: float = Field(1.0, gt=0)
     occ_hidden: int = Field(128, ge=8)
+    role: Literal["joint", "predictor", "planner"] = "joint"
 
     def feature_spec(self) -> FeatureSpec:
         return FeatureSpec(self.n_max, self.history, self.horizon, self.dt, self.grid, self.grid_resolution)

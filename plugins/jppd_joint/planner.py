@@ -19,6 +19,7 @@ Parameters (``stack.planner.params``; the registered variants preset some):
 | guide_rows | robot | `robot` or `all` rows receive the gradient |
 | guide_clip | 1.0 | max norm of a waypoint's gradient (normalised units) |
 | risk_over | all | selection risk against `all` samples + constant velocity, or `own` rows |
+| w_consistency | 1.0 | selection weight of the change of command the candidate would make [1/(m/s)] |
 | warm_start | false | start from the previous plan shifted one step, re-noised to `warm_rho` |
 | warm_rho | 0.5 | flow time of the warm start |
 | segment_steps | 5 | the executed segment: a holonomic base commands the mean velocity over its first steps |
@@ -40,17 +41,18 @@ from jppd_core.adapters import trajectory_to_command
 from jppd_core.errors import UserError
 from jppd_core.interfaces import ComponentContext, Planner
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
-from jppd_joint.checkpoint import load_checkpoint
+from jppd_joint.checkpoint import JointModel, load_checkpoint
+from jppd_joint.model_config import ModelConfig
 from jppd_joint.planner_params import JointPlannerParams
-from jppd_joint.features import CLASS_CODES, build_condition, rotate_discs
+from jppd_joint.features import CLASS_CODES, Condition, build_condition, rotate_discs
 from jppd_joint.safety_cost import StaticGeometry
-from jppd_joint.sampler import GuidanceSettings, JointSampler
+from jppd_joint.sampler import GuidanceSettings, JointSampler, SampleSet
 from jppd_joint.selection import SelectionWeights, hold_at_goal, select, speed_limited
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 
 
-def resolve_checkpoint(name: str) -> Path:
+def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Path:
     """A bare file name is looked up in the package's shipped checkpoints."""
     p = Path(name)
     if p.is_file():
@@ -58,8 +60,41 @@ def resolve_checkpoint(name: str) -> Path:
     shipped = CHECKPOINT_DIR / name
     if shipped.is_file():
         return shipped
-    raise UserError([f"planner.params.checkpoint: {name} not found (nor in {CHECKPOINT_DIR}); train one with "
+    raise UserError([f"{key}: {name} not found (nor in {CHECKPOINT_DIR}); train one with "
                      f"`jppd train configs/train_jppd.yaml` (docs/jppd.md)"])
+
+
+def load_model(name: str, role: str, context: ComponentContext, key: str) -> tuple[JointModel, dict[str, Any]]:
+    """Load a checkpoint and check it fits: its ``role``, the control period and the horizon."""
+    model, meta = load_checkpoint(resolve_checkpoint(name, key))
+    cfg = model.cfg
+    if cfg.role != role:
+        raise UserError([f"{key}: {name} is a {cfg.role!r} model; expected a {role!r} one"])
+    if abs(cfg.dt - context.control_period) > 1e-9:
+        raise UserError([f"{key}: trained at dt {cfg.dt} s; the scenario's control_period is "
+                         f"{context.control_period} s"])
+    if context.horizon_steps > cfg.horizon:
+        raise UserError([f"{key}: the model plans {cfg.horizon} steps; the scenario's "
+                         f"episode.horizon_steps is {context.horizon_steps}"])
+    return model, meta
+
+
+def prepare_cycle(cfg: ModelConfig, context: ComponentContext, observation: Observation,
+                  tracks: Tracks) -> tuple[Condition, np.ndarray, StaticGeometry]:
+    """The cycle's condition, the rotation planning -> canonical frame (2, 2) and nearby geometry."""
+    robot, smap = observation.robot, observation.static_map
+    classes = np.array([CLASS_CODES.get(c, 0) for c in tracks.classes] if tracks.classes
+                       else np.zeros(tracks.count, int))
+    cond, rot = build_condition(
+        cfg.feature_spec(), robot_velocity=robot.velocity, robot_heading=robot.heading,
+        goal=observation.goal.position, robot_radius=context.robot.radius, max_speed=context.robot.max_speed,
+        holonomic=context.robot.kinematics == "holonomic", positions=tracks.positions,
+        velocities=tracks.velocities, radii=tracks.radii, classes=classes, history=tracks.history,
+        history_valid=tracks.history_valid, segments=smap.edges, discs=smap.discs)
+    reach = context.robot.max_speed * cfg.horizon * cfg.dt + 1.0
+    static = StaticGeometry.near(smap.edges @ rot.T if len(smap.edges) else smap.edges,
+                                 rotate_discs(smap.discs, rot), reach)
+    return cond, rot, static
 
 
 class JointPlanner(Planner):
@@ -67,24 +102,24 @@ class JointPlanner(Planner):
 
     predicts_jointly = True
     uses_predictions = False
+    predicts_separately = False  # BLADE-Separate (blade.py): a predictor stage, then a planner stage
+    params_model: type[JointPlannerParams] = JointPlannerParams
 
     def __init__(self, context: ComponentContext, params: Mapping[str, Any] | JointPlannerParams | None = None):
         super().__init__(context)
-        self.params = JointPlannerParams.model_validate(params or {})
+        self.params = self.params_model.model_validate(params or {})
         p = self.params
-        self.model, self.meta = load_checkpoint(resolve_checkpoint(p.checkpoint))
+        expected = "planner" if self.predicts_separately else "joint"
+        self.model, self.meta = load_model(p.checkpoint, expected, context, "planner.params.checkpoint")
         self.cfg = self.model.cfg
-        if abs(self.cfg.dt - context.control_period) > 1e-9:
-            raise UserError([f"planner.params.checkpoint: trained at dt {self.cfg.dt} s; the scenario's "
-                             f"control_period is {context.control_period} s"])
-        if context.horizon_steps > self.cfg.horizon:
-            raise UserError([f"planner.params.checkpoint: the model plans {self.cfg.horizon} steps; the scenario's "
-                             f"episode.horizon_steps is {context.horizon_steps}"])
         self.k_out = context.horizon_steps  # a shorter horizon is served by truncation
         torch.set_num_threads(p.threads)
         self.sampler = JointSampler(self.model, p.steps, p.samples, p.method,
                                     GuidanceSettings(p.guidance, p.lambda_max, p.rho0, p.guide_rows, p.guide_clip))
-        self.selection = SelectionWeights(risk_over=p.risk_over)
+        # the selector's risk follows the guidance (the guidance ablations swap R too)
+        self.selection = SelectionWeights(risk_over=p.risk_over, w_consistency=p.w_consistency,
+                                          segment_steps=p.segment_steps,
+                                          risk="repulsion" if p.guidance == "fixed_repulsion" else "softplus")
         self.generator = torch.Generator()
         self.previous: np.ndarray | None = None  # (K, 2) last selected robot path, world frame
         self.counts = {"no_feasible_sample": 0, "dropped_agents": 0}
@@ -96,25 +131,12 @@ class JointPlanner(Planner):
 
     def _plan(self, observation: Observation, tracks: Tracks, forecast: Forecast | None) -> Plan:
         t0 = time.perf_counter()
-        cfg, robot = self.cfg, observation.robot
+        cfg = self.cfg
         rr = self.context.robot.radius
-        classes = np.array([CLASS_CODES.get(c, 0) for c in tracks.classes] if tracks.classes
-                           else np.zeros(tracks.count, int))
-        smap = observation.static_map
-        cond, rot = build_condition(
-            cfg.feature_spec(), robot_velocity=robot.velocity, robot_heading=robot.heading,
-            goal=observation.goal.position, robot_radius=rr, max_speed=self.context.robot.max_speed,
-            holonomic=self.context.robot.kinematics == "holonomic", positions=tracks.positions,
-            velocities=tracks.velocities, radii=tracks.radii, classes=classes, history=tracks.history,
-            history_valid=tracks.history_valid, segments=smap.edges, discs=smap.discs)
-        reach = self.context.robot.max_speed * cfg.horizon * cfg.dt + 1.0
-        static = StaticGeometry.near(smap.edges @ rot.T if len(smap.edges) else smap.edges,
-                                     rotate_discs(smap.discs, rot), reach)
+        cond, rot, static = prepare_cycle(cfg, self.context, observation, tracks)
         t1 = time.perf_counter()
-        enc = self.sampler.encode(cond)
-        t2 = time.perf_counter()
         warm = self._warm(observation, rot) if self.params.warm_start else None
-        samples = self.sampler.sample(cond, enc, static, rr, self.generator, warm, self.params.warm_rho)
+        samples, stage_s = self._draw(cond, static, rr, warm)
         t3 = time.perf_counter()
 
         joint = samples.joint  # (M, A, K, 2) canonical
@@ -126,12 +148,13 @@ class JointPlanner(Planner):
         steps = (np.arange(1, cfg.horizon + 1) * cfg.dt)[None, :, None]
         cv = pos_c[:, None] + vel_c[:, None] * steps  # (C, K, 2)
         goal_c = rot @ observation.goal.position
+        # R(DSPG): the learned occupancy at the waypoints joins the selector's risk
+        occupancy = self.sampler.occupancy(robot_paths, samples.encoding) if self.params.guidance == "dspg" else None
         sel = select(robot_paths, joint[:, 1:], cond.valid, cond.agent_feat[:, 0].astype(float), rr, goal_c,
-                     sd, cv, tracks.radii, self.selection)
+                     sd, cv, tracks.radii, self.selection, occupancy, rot @ observation.robot.velocity, cfg.dt)
         t4 = time.perf_counter()
         self.counts["dropped_agents"] += cond.dropped
-        timings = {"preprocess_s": t1 - t0, "encode_s": t2 - t1, "network_s": t3 - t2 - self.sampler.last_guidance_s,
-                   "guidance_s": self.sampler.last_guidance_s, "selection_s": t4 - t3}
+        timings = {"preprocess_s": t1 - t0, **stage_s, "selection_s": t4 - t3}
         to_frame = rot.T  # canonical -> planning frame
         k_out = self.k_out
         diag: dict[str, Any] = {**timings, "dropped_agents": cond.dropped, "scores": sel.scores,
@@ -150,6 +173,17 @@ class JointPlanner(Planner):
         diag["selected"] = sel.index
         command = self._command(traj)
         return Plan(observation.stamp, traj, cfg.dt, command, futures, diag)
+
+    def _draw(self, cond: Condition, static: StaticGeometry, robot_radius: float,
+              warm: np.ndarray | None) -> tuple[SampleSet, dict[str, float]]:
+        """Encode the condition once and draw the M joint samples; the stage timings [s]."""
+        t0 = time.perf_counter()
+        enc = self.sampler.encode(cond)
+        t1 = time.perf_counter()
+        samples = self.sampler.sample(cond, enc, static, robot_radius, self.generator, warm, self.params.warm_rho)
+        guidance = self.sampler.last_guidance_s
+        return samples, {"encode_s": t1 - t0, "network_s": time.perf_counter() - t1 - guidance,
+                         "guidance_s": guidance}
 
     def _command(self, traj: np.ndarray) -> Command:
         """Execute the first segment of the plan.
@@ -186,4 +220,4 @@ class JointPlanner(Planner):
         return out
 
 
-__all__ = ["JointPlanner", "JointPlannerParams", "resolve_checkpoint"]
+__all__ = ["JointPlanner", "JointPlannerParams", "load_model", "prepare_cycle", "resolve_checkpoint"]

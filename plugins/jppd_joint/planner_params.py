@@ -19,8 +19,34 @@ class JointPlannerParams(BaseModel):
     guide_rows: Literal["robot", "all"] = "robot"
     guide_clip: float = Field(1.0, gt=0)
     risk_over: Literal["own", "all"] = "all"
+    w_consistency: float = Field(1.0, ge=0)  # tuned on episode seeds 1000-1005 (docs/results/jppd.md)
     warm_start: bool = False
     warm_rho: float = Field(0.5, ge=0, lt=1)
     segment_steps: int = Field(5, ge=1, le=64)
+    threads: int = Field(1, ge=1)
+    seed_offset: int = 0
+
+
+class BladeParams(JointPlannerParams):
+    """``blade_separate``: the predictor stage's checkpoint and steps on top of the JPPD keys.
+
+    ``checkpoint`` is the planner stage; ``steps`` its sampler steps; ``predictor_steps`` the
+    predictor stage's (default: the same); guidance defaults to the fixed repulsion.
+    """
+
+    checkpoint: str = "blade_planner.pt"
+    predictor_checkpoint: str = "blade_predictor.pt"
+    predictor_steps: int | None = Field(None, ge=1, le=200)
+    guidance: Literal["dspg", "fixed_repulsion", "none"] = "fixed_repulsion"
+
+
+class DiffusionPredictorParams(BaseModel):
+    """``diffusion_predictor``: the BLADE predictor stage as a stand-alone predictor."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    checkpoint: str = "blade_predictor.pt"
+    steps: int = Field(10, ge=1, le=200)
+    samples: int = Field(16, ge=1, le=256)
+    method: Literal["euler", "midpoint", "heun"] = "euler"
     threads: int = Field(1, ge=1)
     seed_offset: int = 0

@@ -2,6 +2,7 @@
 
 Planners ``jppd``, ``jppd_uni``, ``jppd_fixedrep``, ``jppd_noguide``, ``jppd_ddpm``: one class
 (``planner.JointPlanner``) with preset parameters; a scenario's ``params`` override the preset.
+Planner ``blade_separate`` and predictor ``diffusion_predictor`` (BLADE-Separate, ``blade.py``).
 Guidance ``dspg`` and ``fixed_repulsion``. torch is imported only when one of them is built.
 """
 
@@ -46,11 +47,36 @@ def variant_params(name: str, preset: dict[str, Any]):
 
 @hookimpl
 def jppd_register_planners() -> list[ComponentInfo]:
+    from jppd_joint.planner_params import BladeParams
+
     out = []
     for name, (preset, text) in VARIANTS.items():
         model = variant_params(name, preset)
         out.append(ComponentInfo(name, "planner", _factory(model), text, model))
+
+    def blade(params, context):
+        from jppd_joint.blade import BladePlanner
+
+        return BladePlanner(context, BladeParams.model_validate(params))
+
+    out.append(ComponentInfo("blade_separate", "planner", blade,
+                             "BLADE-Separate: a diffusion predictor, then a planner on its frozen predictions.",
+                             BladeParams))
     return out
+
+
+@hookimpl
+def jppd_register_predictors() -> list[ComponentInfo]:
+    from jppd_joint.planner_params import DiffusionPredictorParams
+
+    def make(params, context):
+        from jppd_joint.blade import DiffusionPredictor
+
+        return DiffusionPredictor(context, DiffusionPredictorParams.model_validate(params))
+
+    return [ComponentInfo("diffusion_predictor", "predictor", make,
+                          "BLADE's stage 1: flow-matching samples of the participants' futures.",
+                          DiffusionPredictorParams)]
 
 
 @hookimpl

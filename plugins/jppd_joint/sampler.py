@@ -57,12 +57,22 @@ class JointSampler:
 
     @torch.no_grad()  # not inference_mode: guidance differentiates through ops that read it
     def encode(self, cond: Condition) -> Encoding:
-        return self.model.net.encode(condition_tensors(cond))
+        """The condition encoding; a ``predictor`` model encodes the robot as absent."""
+        robot_valid = torch.tensor([self.cfg.role != "predictor"])
+        return self.model.net.encode(condition_tensors(cond), robot_valid)
 
     def sample(self, cond: Condition, enc: Encoding, static: StaticGeometry | None, robot_radius: float,
-               generator: torch.Generator, warm: np.ndarray | None = None, warm_rho: float = 0.5) -> SampleSet:
-        """Draw M joint samples; ``warm`` (A, K, 2) [m] re-noised to ``warm_rho`` starts the flow there."""
+               generator: torch.Generator, warm: np.ndarray | None = None, warm_rho: float = 0.5,
+               frozen: np.ndarray | None = None) -> SampleSet:
+        """Draw M joint samples; ``warm`` (A, K, 2) [m] re-noised to ``warm_rho`` starts the flow there.
+
+        ``frozen`` (M, A, K, 2) [m, canonical] (a ``planner`` model only): the participant rows of
+        sample m are held at ``frozen[m]`` throughout (their field is zero), so only the robot row
+        is generated, conditioned on them; the returned participant rows are exactly ``frozen``.
+        """
         m, sigma = self.samples, self.cfg.sigma_data
+        if (frozen is not None) != (self.cfg.role == "planner"):
+            raise ValueError(f"frozen participant futures go with a planner-role model (this one: {self.cfg.role})")
         # Compute only the robot and the present slots: absent rows cannot influence present ones
         # (masks + null tokens, tested) and tokens carry no slot index, so this is exact and
         # makes sparse scenes cheaper.
@@ -92,7 +102,7 @@ class JointSampler:
                     others = others.detach()
                 u = self.cost(robot, others, radius, pvalid, robot_radius, static, encm)
                 (grad,) = torch.autograd.grad(u.sum(), y)
-            if g.rows == "robot":
+            if g.rows == "robot" or frozen is not None:
                 grad[:, 1:] = 0.0
             norm = grad.norm(dim=-1, keepdim=True)
             grad = grad * torch.clamp(g.clip / norm.clamp(min=1e-9), max=1.0)
@@ -107,14 +117,32 @@ class JointSampler:
                     y_warm = (torch.from_numpy(warm[rows]).float() - start[0]) / sigma
                     rho_start = warm_rho
                     z = flow.interpolate(y_warm[None].expand_as(z), z, torch.full((m,), rho_start))
-                y = flow.sample(lambda yy, rho: net.denoise(yy, torch.full((m,), rho), encm, attn), z,
-                                self.steps, self.method, use_guide, rho_start)
+                if frozen is not None:
+                    given = torch.from_numpy(np.ascontiguousarray(frozen[:, rows[1:]])).float()
+                    z[:, 1:] = (given - start[:, 1:]) / sigma
+
+                def field(yy: torch.Tensor, rho: float) -> torch.Tensor:
+                    v = net.denoise(yy, torch.full((m,), rho), encm, attn)
+                    if frozen is not None:
+                        v[:, 1:] = 0.0  # given rows stay where they are
+                    return v
+
+                y = flow.sample(field, z, self.steps, self.method, use_guide, rho_start)
             else:
                 y = ddpm.sample(lambda yy, t: net.denoise(yy, torch.full((m,), t), encm, attn), z, self.steps,
                                 use_guide)
         joint = np.broadcast_to(cond.start[None, :, None], (m, self.cfg.n_max + 1, k, 2)).astype(np.float32)
         joint[:, rows] = (start + sigma * y).numpy()
+        if frozen is not None:
+            joint[:, rows[1:]] = frozen[:, rows[1:]]  # exactly the given futures, no round trip
         return SampleSet(joint=joint, valid=np.concatenate([[True], cond.valid]), encoding=encm)
+
+    @torch.no_grad()
+    def occupancy(self, robot: np.ndarray, encm: Encoding) -> np.ndarray:
+        """DSPG occupancy probabilities (M, K) at the robot waypoints (M, K, 2) [m, canonical]."""
+        rt = torch.from_numpy(np.ascontiguousarray(robot)).float()
+        steps = torch.arange(rt.shape[1]).expand(rt.shape[0], -1)
+        return torch.sigmoid(self.model.occ(rt, steps, encm)).numpy().astype(np.float64)
 
     def cost(self, robot: torch.Tensor, others: torch.Tensor, radius: torch.Tensor, pvalid: torch.Tensor,
              robot_radius: float, static: StaticGeometry | None, encm: Encoding) -> torch.Tensor:

@@ -1,18 +1,25 @@
 """Risk-aware selection of one robot plan among M joint samples.
 
-    J = w_g d_goal + w_l length + w_s curvature + w_r R + w_u U
+    J = w_g d_goal + w_l length + w_s curvature + w_r R + w_u U + w_c C
 
 - ``d_goal`` [m]: distance of the path's closest waypoint to the goal (the robot stops there when
   the goal is within reach, see ``hold_at_goal``); ``length`` [m]; ``curvature`` [m]:
   sum of second differences of the waypoints.
-- ``R``: the pairwise softplus clearance cost of the candidate against participant futures. With
-  ``risk_over: all`` (default) these are the participant rows of *all* M samples (averaged) plus the
+- ``R``: the risk of the candidate against participant futures. With ``risk_over: all``
+  (default) these are the participant rows of *all* M samples (averaged) plus the
   constant-velocity extrapolation of every track, including those beyond the slots; with ``own``
-  only the candidate's own rows (which favours the samples in which people yield). The static term
-  of U_safe is added; the DSPG occupancy term is added when its probabilities are given.
+  only the candidate's own rows (which favours the samples in which people yield). The risk
+  follows the guidance (``risk``): ``softplus`` is U_safe's pairwise clearance term plus its
+  static term, with the DSPG occupancy term when its probabilities are given (``jppd``: R(DSPG));
+  ``repulsion`` is the fixed APF potential of ``fixed_repulsion`` (the guidance ablations swap
+  the selector's R with their guidance).
 - ``U``: dispersion of the participant futures across samples near each waypoint: the trace of each
   participant's positional covariance at step k, weighted by the inverse distance from the
   waypoint to that participant's mean position.
+- ``C`` [m/s]: consistency, how far the command the candidate would execute (the mean velocity of
+  its first ``segment_steps`` steps) is from the robot's current velocity. Successive cycles draw
+  fresh samples; without this term the selected plan, and with it the command, jumps between
+  equally good samples, and every jump against the motion is a hard brake.
 
 Candidates with a waypoint whose body overlaps static geometry are dropped; if none remains the
 caller brakes and counts ``no_feasible_sample``.
@@ -33,9 +40,13 @@ class SelectionWeights:
     w_curvature: float = 0.5
     w_risk: float = 1.0
     w_uncertainty: float = 0.05
+    w_consistency: float = 0.0  # [1 / (m/s)]
+    segment_steps: int = 5  # steps whose mean velocity is the executed command
     alpha: float = 10.0  # [1/m] softplus sharpness of the clearance cost
     delta: float = 0.15  # [m] clearance margin
     risk_over: Literal["own", "all"] = "all"
+    risk: Literal["softplus", "repulsion"] = "softplus"
+    influence: float = 1.0  # [m] range d0 of the repulsion potential
 
 
 def _softplus(x: np.ndarray) -> np.ndarray:
@@ -52,7 +63,8 @@ class Selection:
 def select(robot: np.ndarray, participants: np.ndarray, valid: np.ndarray, radii: np.ndarray,
            robot_radius: float, goal: np.ndarray, static_distance: np.ndarray,
            cv_positions: np.ndarray, cv_radii: np.ndarray, weights: SelectionWeights,
-           occupancy: np.ndarray | None = None) -> Selection:
+           occupancy: np.ndarray | None = None, velocity: np.ndarray | None = None,
+           dt: float = 0.1) -> Selection:
     """Score and pick.
 
     Args:
@@ -60,7 +72,8 @@ def select(robot: np.ndarray, participants: np.ndarray, valid: np.ndarray, radii
             participant rows; valid (N,) bool; radii (N,) [m]; goal (2,) [m];
         static_distance: (M, K) [m] distance of each waypoint to the nearest static surface;
         cv_positions: (C, K, 2) [m] constant-velocity extrapolation of every track; cv_radii (C,);
-        occupancy: (M, K) DSPG occupancy probabilities at the waypoints, or None.
+        occupancy: (M, K) DSPG occupancy probabilities at the waypoints, or None;
+        velocity: (2,) [m/s] the robot's current velocity (same frame), for C; dt [s] the step.
     """
     m, k, _ = robot.shape
     a, delta = weights.alpha, weights.delta
@@ -71,19 +84,29 @@ def select(robot: np.ndarray, participants: np.ndarray, valid: np.ndarray, radii
 
     p = participants[:, valid]  # (M, n, K, 2)
     r = radii[valid]
+    if weights.risk == "repulsion":
+        def cost(gap: np.ndarray) -> np.ndarray:  # surface distance [m] -> APF potential
+            d = np.maximum(gap, 0.05)
+            return 0.5 * np.maximum(1.0 / d - 1.0 / weights.influence, 0.0) ** 2
+    else:
+        def cost(gap: np.ndarray) -> np.ndarray:  # surface distance [m] -> softplus clearance cost
+            return _softplus(a * (delta - gap))
     if weights.risk_over == "all" and p.shape[1]:
         # candidate c against the participant rows of every sample m': (M_c, M', n, K)
         d = np.linalg.norm(robot[:, None, None] - p[None], axis=-1)
-        risk = _softplus(a * (robot_radius + r[None, None, :, None] + delta - d)).sum((2, 3)).mean(1)
+        risk = cost(d - robot_radius - r[None, None, :, None]).sum((2, 3)).mean(1)
     elif p.shape[1]:
         d = np.linalg.norm(robot[:, None] - p, axis=-1)
-        risk = _softplus(a * (robot_radius + r[None, :, None] + delta - d)).sum((1, 2))
+        risk = cost(d - robot_radius - r[None, :, None]).sum((1, 2))
     else:
         risk = np.zeros(m)
     if weights.risk_over == "all" and len(cv_positions):
         d = np.linalg.norm(robot[:, None] - cv_positions[None], axis=-1)  # (M, C, K)
-        risk = risk + _softplus(a * (robot_radius + cv_radii[None, :, None] + delta - d)).sum((1, 2))
-    risk = risk + _softplus(a * (robot_radius + 0.5 * delta - static_distance)).sum(-1)
+        risk = risk + cost(d - robot_radius - cv_radii[None, :, None]).sum((1, 2))
+    if weights.risk == "repulsion":
+        risk = risk + cost(static_distance - robot_radius).sum(-1)
+    else:
+        risk = risk + _softplus(a * (robot_radius + 0.5 * delta - static_distance)).sum(-1)
     if occupancy is not None:
         risk = risk + _softplus(a * (occupancy - 0.5)).sum(-1)
 
@@ -95,13 +118,19 @@ def select(robot: np.ndarray, participants: np.ndarray, valid: np.ndarray, radii
     else:
         unc = np.zeros(m)
 
+    if velocity is not None:
+        n = min(weights.segment_steps, k)
+        consistency = np.linalg.norm(robot[:, n - 1] / (n * dt) - velocity, axis=-1)
+    else:
+        consistency = np.zeros(m)
+
     score = (weights.w_goal * d_goal + weights.w_length * length + weights.w_curvature * curvature
-             + weights.w_risk * risk + weights.w_uncertainty * unc)
+             + weights.w_risk * risk + weights.w_uncertainty * unc + weights.w_consistency * consistency)
     feasible = np.all(static_distance > robot_radius, axis=1) & np.all(np.isfinite(robot), axis=(1, 2))
     score = np.where(feasible, score, np.inf)
     index = int(np.argmin(score)) if feasible.any() else None
     return Selection(index, score, {"d_goal": d_goal, "length": length, "curvature": curvature,
-                                    "risk": risk, "uncertainty": unc})
+                                    "risk": risk, "uncertainty": unc, "consistency": consistency})
 
 
 def hold_at_goal(path: np.ndarray, goal: np.ndarray, tolerance: float) -> np.ndarray:

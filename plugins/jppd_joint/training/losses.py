@@ -7,6 +7,11 @@ are detached), and the occupancy head is detached there (parameters and conditio
 from its BCE only. Otherwise the network learns that people step aside and the occupancy head
 learns to call robot waypoints free (DEVIATIONS.md). The CLF uses the local goal (ego features
 5:7) and ``max(0, V_{k+1} - V_k + eta V_k)`` with V_0 at the robot's current position.
+
+BLADE-Separate's two stages use the same loss with the model's ``role``: ``predictor`` trains with
+the robot row always absent (flow matching on the participant rows; no safety or CLF term, since
+there is no robot), ``planner`` gives the participant rows clean (the ground-truth futures stand
+in for the frozen predictions) and trains only the robot row.
 """
 
 from __future__ import annotations
@@ -54,17 +59,27 @@ def joint_loss(model: JointModel, batch: dict[str, torch.Tensor], sigma: float, 
     y0 = batch["y0"] / sigma
     b, a, k, _ = y0.shape
     robot_valid = torch.rand(b, generator=generator) >= weights.robot_mask_rate
+    if cfg.role != "joint":  # BLADE stages: the predictor never sees a robot, the planner always does
+        robot_valid = torch.full((b,), cfg.role == "planner")
     enc = model.net.encode(batch, robot_valid)
     mask = batch["loss_mask"].float() * enc.valid[..., None].float()
+    if cfg.role == "planner":
+        mask[:, 1:] = 0.0  # participant rows are given, not generated
     z = torch.randn(y0.shape, generator=generator)
     if cfg.objective == "flow":
         rho = torch.rand(b, generator=generator)
         y_t = flow.interpolate(y0, z, rho)
+        if cfg.role == "planner":  # the planner stage sees the participants' futures clean
+            y_t = torch.cat([y_t[:, :1], y0[:, 1:]], dim=1)
         v = model.net.denoise(y_t, rho, enc)
         l_main = flow.flow_loss(v, y0, z, mask)
         y0_hat = flow.clean_estimate(y_t, v, rho)
+        if cfg.role == "planner":
+            y0_hat = torch.cat([y0_hat[:, :1], y0[:, 1:]], dim=1)
         signal = torch.ones(b)
     else:
+        if cfg.role == "planner":
+            raise ValueError("the BLADE planner stage is a flow-matching model (objective: flow)")
         t = ddpm.train_time(b, cfg.ddpm_steps, generator)
         x_t = ddpm.noise(y0, z, t)
         eps_hat = model.net.denoise(x_t, t, enc)
