@@ -89,6 +89,16 @@ def _first(events: list[dict], kind: str, after: float = -math.inf, **match: Any
     return min(times) if times else None
 
 
+FREEZE_S = 2.0  # [s] the tracker freeze of scenarios/faults/tracker_freeze.yaml
+
+
+def _contact_in_freeze(collision_time: float | None, onset: float) -> bool:
+    """A contact in a step commanded while the tracks were frozen: the frozen window is
+    [onset, onset + FREEZE_S), so the last blind step ends at onset + FREEZE_S. (A contact
+    one step later, at end + dt, comes from a command made with fresh tracks again.)"""
+    return collision_time is not None and onset - 1e-9 <= collision_time <= onset + FREEZE_S + 1e-9
+
+
 def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     """``_run_episode``, with a failure reported as an ``error`` record (not stored: redone on restart)."""
     try:
@@ -138,8 +148,7 @@ def _run_episode(task: dict[str, Any]) -> dict[str, Any]:
         if onset is not None:
             brake = _first(events, "stale_tracks", after=onset)
             rec["brake_latency_s"] = None if brake is None else round(brake - onset, 6)
-            end = onset + 2.0
-            rec["contact_in_freeze"] = h.outcome == "collision" and onset - 1e-9 <= h.collision_time <= end + dt + 1e-9
+            rec["contact_in_freeze"] = _contact_in_freeze(rec["collision_time"], onset)
     if task["variant"] == "fault" and figure == 8:
         onset = _first(events, "fault/localization_jump", event="jump")
         rec["jump_onset"] = onset
@@ -283,7 +292,7 @@ def report(figure: int, fault: dict[str, dict], nominal: dict[str, dict], episod
         frozen = [r for r in fault_rows if r.get("freeze_onset") is not None]
         lat = [r["brake_latency_s"] for r in frozen if r.get("brake_latency_s") is not None]
         late = sum(1 for r in frozen if r.get("brake_latency_s") is None or r["brake_latency_s"] > BRAKE_WITHIN + 1e-9)
-        contacts = [r for r in frozen if r.get("contact_in_freeze")]
+        contacts = [r for r in frozen if _contact_in_freeze(r.get("collision_time"), r["freeze_onset"])]
         fast = [r for r in contacts if r["contact_speed"] >= CONTACT_SPEED]
         ok &= late == 0 and not fast and bool(frozen)
         lines.append(f"  freeze happened in {len(frozen)} episodes (the others ended first); braking latency "

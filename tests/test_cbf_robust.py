@@ -199,3 +199,40 @@ def test_person_who_speeds_up_toward_the_robot_then_stops_is_never_touched(start
             min_gap = min(min_gap, float(np.linalg.norm(person - robot)) - LIMITS.radius - r_p)
     assert min_gap > 0.0, min_gap
     assert float(np.linalg.norm(v_robot)) <= 0.01  # (creeping up to the barrier) while the nominal is 1 m/s
+
+
+def test_scan_points_the_map_or_a_track_explains_get_no_barrier() -> None:
+    """Of five LiDAR returns: one on a wall, one on a tracked person's disc, a pair on an untracked
+    object (0.1 m apart) and one out of range: one barrier, at the nearer point of the pair."""
+    wall = np.array([[[-2.0, 1.0], [2.0, 1.0]]])
+    track_pos, track_r = np.array([[0.0, -1.0]]), np.array([0.25])
+    pts = np.array([[0.3, 1.0], [0.0, -0.75], [0.8, 0.0], [0.9, 0.0], [3.0, 0.0]])
+    ob = bar.select_scan(np.zeros(2), pts, wall, np.zeros((0, 3)), track_pos, track_r, 0.2, 1.5, 8, 0.15, 1.5, 0.3)
+    assert ob.labels == ("scan:0",)
+    assert np.allclose(ob.centres, [[0.8, 0.0]]) and ob.radii[0] == 0.0 and ob.accel[0] == 1.5
+    none = bar.select_scan(np.zeros(2), pts, wall, np.zeros((0, 3)), track_pos, track_r, 0.2, 1.5, 0, 0.15, 1.5, 0.3)
+    assert none.count == 0
+
+
+def test_an_untracked_object_in_the_scan_slows_the_robot() -> None:
+    """No track, nothing on the map, returns from an object 1.2 m ahead: with the scan barriers the
+    full-speed nominal is slowed (the object may start toward the robot at 1.5 m/s^2); without them
+    it passes untouched (what the tracker alone gives)."""
+    import dataclasses
+
+    from jppd_core.types import LidarScan
+
+    scene = scenes.Scene(LIMITS, DT, np.array([1.0, 0.0]), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                         np.zeros((0, 2, 2)), np.zeros((0, 3)), Command(1.0, 0.0, 0.0), 1.5, 0.05, 0.15)
+    req = scene.request()
+    angles = np.linspace(-0.3, 0.3, 7)
+    scan = LidarScan(0.0, angles, np.full(7, 1.2) / np.cos(angles), 0.03, 12.0)
+    req = dataclasses.replace(req, observation=dataclasses.replace(req.observation, scan=scan))
+    out = {}
+    for n in (8, 0):
+        f = CbfQpFilter(make_context("holonomic", limits=LIMITS, control_period=DT), {"scan_obstacles": n})
+        f.reset(0)
+        out[n] = f.filter(req)
+    assert out[0].status == "pass" and out[0].command.vx == pytest.approx(1.0)
+    assert out[8].status in ("corrected", "released") and out[8].command.vx < 0.95
+    assert any(lab.startswith("scan:") for lab in out[8].diagnostics["active_barriers"])

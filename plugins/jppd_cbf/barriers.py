@@ -64,7 +64,7 @@ class Obstacles:
     centres: np.ndarray  # (B, 2) [m]
     velocities: np.ndarray  # (B, 2) [m/s]
     radii: np.ndarray  # (B,) [m]
-    labels: tuple[str, ...]  # (B,) "track:<id>", "segment:<k>", "disc:<k>"
+    labels: tuple[str, ...]  # (B,) "track:<id>", "segment:<k>", "disc:<k>", "scan:<k>"
     accel: np.ndarray | None = None  # (B,) [m/s^2] acceleration bound (None: 0, static)
     velocity_cov: np.ndarray | None = None  # (B, 2, 2) [m^2/s^2] velocity covariance (None: 0)
 
@@ -146,6 +146,51 @@ def select_static(p: np.ndarray, segments: np.ndarray, discs: np.ndarray, r_ref:
     gaps = np.linalg.norm(c - p[None], axis=1) - r - r_ref
     idx = _nearest(gaps, gaps <= max_range, cap)
     return Obstacles(c[idx], np.zeros((len(idx), 2)), r[idx], tuple(labels[i] for i in idx))
+
+
+def _surface_distance(points: np.ndarray, segments: np.ndarray, discs: np.ndarray) -> np.ndarray:
+    """(P,) [m] distance of each point (P, 2) to the nearest segment (S, 2, 2) or disc (D, 3) surface."""
+    best = np.full(len(points), np.inf)
+    if len(segments):
+        a, e = segments[None, :, 0], segments[None, :, 1] - segments[None, :, 0]  # (1, S, 2)
+        ee = np.sum(e * e, axis=-1)
+        t = np.clip(np.sum((points[:, None] - a) * e, axis=-1) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+        best = np.min(np.linalg.norm(points[:, None] - (a + t[..., None] * e), axis=-1), axis=1)
+    if len(discs):
+        d = np.abs(np.linalg.norm(points[:, None] - discs[None, :, :2], axis=-1) - discs[None, :, 2])
+        best = np.minimum(best, np.min(d, axis=1))
+    return best
+
+
+def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: np.ndarray,
+                track_positions: np.ndarray, track_radii: np.ndarray, r_ref: float, max_range: float, cap: int,
+                explained: float, accel: float, separation: float) -> Obstacles:
+    """LiDAR points (P, 2) [m] that neither the map nor a track explains, as point obstacles.
+
+    A point within ``explained`` [m] of a static surface or of a tracked participant's disc is
+    covered by that barrier already; the others are someone the tracker has not confirmed (a
+    person just out of occlusion, two people merged into one cluster). Nearest first, at most
+    ``cap``, each at least ``separation`` [m] from those already taken; radius 0, at rest, with the
+    acceleration bound ``accel`` [m/s^2] (it may start moving toward the robot).
+    """
+    if cap == 0 or len(points) == 0:
+        return Obstacles.empty()
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    gaps = np.linalg.norm(pts - p[None], axis=1) - r_ref
+    keep = np.isfinite(gaps) & (gaps <= max_range)
+    keep &= ~(_surface_distance(pts, segments, discs) <= explained)
+    if len(track_radii):
+        to_tracks = np.linalg.norm(pts[:, None] - track_positions[None], axis=-1) - track_radii[None]
+        keep &= ~np.any(to_tracks <= explained, axis=1)
+    chosen: list[int] = []
+    for i in np.flatnonzero(keep)[np.argsort(gaps[keep], kind="stable")]:
+        if all(np.linalg.norm(pts[i] - pts[j]) >= separation for j in chosen):
+            chosen.append(int(i))
+            if len(chosen) == cap:
+                break
+    n = len(chosen)
+    return Obstacles(pts[chosen].reshape(n, 2), np.zeros((n, 2)), np.zeros(n), tuple(f"scan:{k}" for k in range(n)),
+                     np.full(n, accel), np.zeros((n, 2, 2)))
 
 
 def concat(*parts: Obstacles) -> Obstacles:

@@ -11,7 +11,10 @@ Each cycle, in the planning frame (robot at the origin):
    velocities, made robust to a participant that turns or speeds up within its class's
    acceleration bound and to the tracked velocity's uncertainty, and bounded so that the robot
    can always brake to a stop before contact: the derivation is in ``jppd_cbf.barriers``) and
-   static segments / disc props (time-to-brake bound too); hard rows (``jppd_cbf.hard_set``): the inscribed
+   static segments / disc props (time-to-brake bound too), and for the nearest LiDAR points that
+   neither a track nor the map explains (``scan_obstacles``: someone the tracker has not
+   confirmed yet, or two people merged into one cluster; at rest, with an acceleration bound).
+   Hard rows (``jppd_cbf.hard_set``): the inscribed
    speed 16-gon and the acceleration 16-gon around the current velocity, which always contain
    the braking command (holonomic), or speed / acceleration / yaw-rate boxes (unicycle).
    The unicycle decision is (v, omega); the barrier is on the look-ahead point
@@ -37,7 +40,7 @@ Each cycle, in the planning frame (robot at the origin):
    the released command stops rather than backs into someone else.
 
 ``diagnostics``: ``correction_norm`` [m/s], ``active_constraints`` (rows within 1e-6 of a bound),
-``active_barriers`` (labels ``track:<id>``, ``segment:<k>``, ``disc:<k>``), ``slack`` [m/s],
+``active_barriers`` (labels ``track:<id>``, ``segment:<k>``, ``disc:<k>``, ``scan:<k>``), ``slack`` [m/s],
 ``slacks`` (label -> violation above 1e-6), ``solver_status``, ``barrier_rows``, ``iterations``,
 ``polished``, ``stage`` (``hard (exact)`` / ``soft (exact)``, or OSQP's ``hard`` / ``soft``),
 ``reason`` (for ``"brake"``). ``counters`` holds
@@ -83,10 +86,11 @@ class CbfQpFilter(SafetyFilter):
         self.params = CbfQpParams.model_validate(params if params is not None else {})
         p = self.params
         self.unicycle = context.robot.kinematics == "unicycle"
-        rows, hard = p.max_participants + p.max_static, 3 if self.unicycle else 32
-        # rows 0 .. max_participants - 1 belong to participants, the rest to static geometry
+        rows, hard = p.max_participants + p.max_static + p.scan_obstacles, 3 if self.unicycle else 32
+        # rows: participants, then static geometry, then unexplained LiDAR points (maybe people)
         self.slot_weights = np.concatenate([np.full(p.max_participants, p.slack_weight),
-                                            np.full(p.max_static, p.slack_weight * p.static_slack_factor)])
+                                            np.full(p.max_static, p.slack_weight * p.static_slack_factor),
+                                            np.full(p.scan_obstacles, p.slack_weight)])
         self.hard_stage = OsqpBackend(rows, hard, False, p.eps_abs, p.eps_rel, p.max_iter, p.polish,
                                       self.slot_weights)
         self.soft_stage = OsqpBackend(rows, hard, True, p.eps_abs, p.eps_rel, p.max_iter, p.polish,
@@ -262,9 +266,17 @@ class CbfQpFilter(SafetyFilter):
         people = bar.select_participants(ref, tracks.positions, tracks.velocities, tracks.radii, tracks.ids, r_ref,
                                          p.participant_range, p.max_participants, accel, cov)
         static = bar.select_static(ref, segments, discs, r_ref, p.segment_range, p.max_static)
-        rows = bar.barrier_rows(ref, J, bar.concat(people, static), r_ref, p.margin, p.alpha, dt,
+        scan = request.observation.scan
+        points = scan.points() if scan is not None and p.scan_obstacles else np.zeros((0, 2))
+        if not np.all(np.isfinite(points)):
+            return None, ()
+        unexplained = bar.select_scan(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
+                                      p.scan_range, p.scan_obstacles, p.scan_explained, p.scan_accel,
+                                      p.scan_separation)
+        rows = bar.barrier_rows(ref, J, bar.concat(people, static, unexplained), r_ref, p.margin, p.alpha, dt,
                                 p.brake_decel_fraction * limits.max_accel, p.velocity_sigmas, p.robust_cbf)
-        slots = np.concatenate([np.arange(people.count), p.max_participants + np.arange(static.count)]).astype(int)
+        slots = np.concatenate([np.arange(people.count), p.max_participants + np.arange(static.count),
+                                p.max_participants + p.max_static + np.arange(unexplained.count)]).astype(int)
         qp = FilterQp(u_nom=u_nom, W=W, rho=self.slot_weights[slots], slots=slots, G=rows.G, g=rows.g, H=hard.H,
                       lower=hard.lower, upper=hard.upper, box_lo=box_lo, box_hi=box_hi)
         finite_lower = qp.lower[np.isfinite(qp.lower)]

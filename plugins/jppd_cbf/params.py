@@ -15,6 +15,11 @@
 | `velocity_sigmas` | 2.0 | - | standard deviations of the tracked velocity (`Tracks.covariances`, along the barrier normal) added to a participant's closing speed |
 | `brake_decel_fraction` | 0.9 | - | time-to-brake bound: deceleration counted on, as a share of `max_accel` (<= cos(pi/16), the acceleration polygon's inscribed share); 0 turns the bound off |
 | `robust_cbf` | false | - | also use the worst-case closing speed (tracked + `velocity_sigmas` sigma + acceleration bound x control period) in the CBF row itself, not only in the time-to-brake bound (more conservative: the robot backs away from anyone walking toward it; blocks in bottlenecks, docs/results/safety.md) |
+| `scan_obstacles` | 8 | - | LiDAR points no track and no map surface explains get a barrier each (nearest first, at most this many; 0: off): the last line does not rely on the tracker alone (Nav2's collision monitor reads raw scans too) |
+| `scan_range` | 1.5 | m | such points farther (gap) are ignored |
+| `scan_explained` | 0.15 | m | a point this close to a static surface or a tracked participant's disc is explained by that barrier |
+| `scan_separation` | 0.3 | m | points chosen are at least this far apart (one row per nearby object, not per beam) |
+| `scan_accel` | 1.5 | m/s^2 | acceleration bound of such a point in the time-to-brake bound (it may be a person who starts moving) |
 | `lookahead` | 0.15 | m | unicycle: distance of the look-ahead point ahead of the centre |
 | `yaw_weight` | 0.05 | m^2 | unicycle: cost of a yaw-rate change relative to a speed change |
 | `max_reverse_speed` | 0.0 | m/s | unicycle: how fast the filter may command reversing (0: never) |
@@ -52,6 +57,11 @@ class CbfQpParams(BaseModel):
     velocity_sigmas: float = Field(2.0, ge=0.0, le=10.0)
     brake_decel_fraction: float = Field(0.9, ge=0.0, le=0.98)
     robust_cbf: bool = False
+    scan_obstacles: int = Field(8, ge=0, le=64)
+    scan_range: float = Field(1.5, gt=0.0)  # [m]
+    scan_explained: float = Field(0.15, ge=0.0, le=2.0)  # [m]
+    scan_separation: float = Field(0.3, gt=0.0, le=5.0)  # [m]
+    scan_accel: float = Field(1.5, ge=0.0, le=20.0)  # [m/s^2]
     lookahead: float = Field(0.15, gt=0.0, le=2.0)  # [m]
     yaw_weight: float = Field(0.05, gt=0.0)  # [m^2]
     max_reverse_speed: float = Field(0.0, ge=0.0)  # [m/s]
@@ -72,6 +82,7 @@ class CbfQpParams(BaseModel):
         return v
 
 
-ROBUST_OFF = {"participant_accel": 0.0, "class_accel": {}, "velocity_sigmas": 0.0, "brake_decel_fraction": 0.0}
+ROBUST_OFF = {"participant_accel": 0.0, "class_accel": {}, "velocity_sigmas": 0.0, "brake_decel_fraction": 0.0,
+              "scan_obstacles": 0}
 """Parameters that reduce the barrier to the plain CBF of the issue (tracked velocity, no margin for
 acceleration or braking): the QP checks of SAFETY.md figures 1 and 2 are written for that form."""
