@@ -4,7 +4,10 @@ Scene: a 10 m x 10 m walled arena (4 wall segments) with a disc prop, 12 partici
 0.2-0.35 m) walking straight at 0.5-1.4 m/s and bouncing off the walls, and the robot (holonomic
 or unicycle, radius 0.2 m, 1.0 m/s, 1.5 m/s^2) driving back and forth between two goals with
 the nominal command straight at the goal at full speed; the filter's command is executed
-exactly (so the next cycle warm-starts from a related problem). Each cycle is one
+exactly (so the next cycle warm-starts from a related problem). Each cycle also carries a
+450-beam LiDAR scan of the walls, the prop and every participant (``jppd_core.sim.lidar``), and
+``--untracked`` of the participants (default 2) are left out of the tracks, so the filter's
+barriers for unexplained scan points (``scan_obstacles``) are exercised. Each cycle is one
 ``filter.filter(...)`` call through the timing template (``last_latency_s``, wall clock) and the
 thread's CPU time around the same call (``time.thread_time``: leaves out waiting for a core, so
 it separates the filter's own work from CPU contention on a shared machine); the first
@@ -16,6 +19,7 @@ it separates the filter's own work from CPU contention on a shared machine); the
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import time
@@ -27,8 +31,12 @@ import numpy as np  # noqa: E402
 
 from jppd_cbf import scenes  # noqa: E402
 from jppd_cbf.cbf_qp import CbfQpFilter  # noqa: E402
+from jppd_core.config import Lidar  # noqa: E402
+from jppd_core.sim.lidar import simulate_scan  # noqa: E402
 from jppd_core.testing import make_context  # noqa: E402
-from jppd_core.types import Command, RobotLimits  # noqa: E402
+from jppd_core.types import Command, LidarScan, RobotLimits  # noqa: E402
+
+LIDAR = Lidar(beams=450, range_min=0.03, range_max=12.0, noise_std=0.01)
 
 SIZE = 10.0
 WALLS = np.array([[[0, 0], [SIZE, 0]], [[SIZE, 0], [SIZE, SIZE]], [[SIZE, SIZE], [0, SIZE]], [[0, SIZE], [0, 0]]],
@@ -37,7 +45,7 @@ DISC = np.array([[5.0, 7.5, 0.4]])
 
 
 def campaign(kinematics: str, cycles: int, warmup: int, seed: int, participants: int = 12,
-             params: dict | None = None) -> dict:
+             params: dict | None = None, untracked: int = 2) -> dict:
     rng = np.random.default_rng(seed)
     dt = 0.1
     limits = RobotLimits(kinematics, 0.2, 1.0, 1.5, 1.5)
@@ -69,9 +77,14 @@ def campaign(kinematics: str, cycles: int, warmup: int, seed: int, participants:
             nominal = Command(limits.max_speed, 0.0, 0.0)
         segs = to_frame(WALLS.reshape(-1, 2)).reshape(-1, 2, 2)
         disc = np.column_stack([to_frame(DISC[:, :2]), DISC[:, 2]])
-        scene = scenes.Scene(limits, dt, v_robot @ R, to_frame(pos), vel @ R, radii, segs, disc, nominal, 1.5, 0.05,
-                             0.15, stamp=k * dt)
+        seen = slice(untracked, None)  # the first `untracked` participants are in the scan only
+        scene = scenes.Scene(limits, dt, v_robot @ R, to_frame(pos[seen]), vel[seen] @ R, radii[seen], segs, disc,
+                             nominal, 1.5, 0.05, 0.15, stamp=k * dt)
         request = scene.request()
+        everyone = np.concatenate([np.column_stack([pos, radii]), DISC])
+        angles, ranges = simulate_scan(robot, heading, LIDAR, everyone, WALLS, rng)
+        scan = LidarScan(k * dt, angles + heading - yaw, ranges, LIDAR.range_min, LIDAR.range_max)
+        request = dataclasses.replace(request, observation=dataclasses.replace(request.observation, scan=scan))
         c0 = time.thread_time()
         res = filt.filter(request)
         c1 = time.thread_time()
@@ -110,13 +123,14 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=100)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--kinematics", default="holonomic,unicycle")
+    ap.add_argument("--untracked", type=int, default=2, help="participants seen by the LiDAR but not tracked")
     ap.add_argument("--params", default="{}", help='filter parameters as JSON, e.g. \'{"solver": "osqp"}\'')
     args = ap.parse_args()
     params = json.loads(args.params)
     print(f"load average {os.getloadavg()[0]:.2f}")
     for kin in args.kinematics.split(","):
         t0 = time.perf_counter()
-        r = campaign(kin, args.cycles, args.warmup, args.seed, params=params)
+        r = campaign(kin, args.cycles, args.warmup, args.seed, params=params, untracked=args.untracked)
         print(f"{kin}: {r['cycles']} cycles, wall clock median {r['median_ms']:.3f} ms, p95 {r['p95_ms']:.3f} ms, "
               f"p99 {r['p99_ms']:.3f} ms, max {r['max_ms']:.3f} ms; thread CPU time median {r['cpu_median_ms']:.3f} ms, "
               f"p95 {r['cpu_p95_ms']:.3f} ms, p99 {r['cpu_p99_ms']:.3f} ms, max {r['cpu_max_ms']:.3f} ms; cycles that solved a QP: median {r['solved_median_ms']:.3f} ms; "

@@ -177,9 +177,10 @@ def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: 
         return Obstacles.empty()
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     gaps = np.linalg.norm(pts - p[None], axis=1) - r_ref
-    keep = np.isfinite(gaps) & (gaps <= max_range)
-    keep &= ~(_surface_distance(pts, segments, discs) <= explained)
-    if len(track_radii):
+    near = np.isfinite(gaps) & (gaps <= max_range)
+    pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
+    keep = ~(_surface_distance(pts, segments, discs) <= explained)
+    if len(track_radii) and len(pts):
         to_tracks = np.linalg.norm(pts[:, None] - track_positions[None], axis=-1) - track_radii[None]
         keep &= ~np.any(to_tracks <= explained, axis=1)
     chosen: list[int] = []
