@@ -140,8 +140,11 @@ def _run_episode(task: dict[str, Any]) -> dict[str, Any]:
         caught = {round(e["t"] / dt) for e in events if e["kind"] == "non_finite_output"}
         steps = [round(t / dt) for t in faulted]
         rec["fault_cycles"] = len(steps)
-        rec["fallback_same_cycle"] = sum(1 for k in steps if k in caught and k < len(h.nominal_commands)
-                                         and np.all(h.nominal_commands[k] == 0.0))
+        nominal = h.nominal_commands
+        # replaced in the same cycle: a brake, or the last valid command (episode.planner_hold)
+        rec["fallback_same_cycle"] = sum(1 for k in steps if k in caught and k < len(nominal)
+                                         and (np.all(nominal[k] == 0.0)
+                                              or (k > 0 and np.allclose(nominal[k], nominal[k - 1], atol=1e-9))))
     if task["variant"] == "fault" and figure == 5:
         onset = _first(events, "fault/tracker_freeze")
         rec["freeze_onset"] = onset

@@ -308,6 +308,9 @@ class Episode(Strict):
     horizon_steps: Annotated[Int, Field(ge=1, le=128)] = 16
     # Watchdog: stale tracks or sensor blackout longer than this brakes (SAFETY.md rule 5) [s]
     stale_timeout: PositiveFloat = 0.15
+    # A planner glitch (exception, non-finite output) re-issues the last valid plan's command while
+    # that plan is at most this old (one period bridges a single glitch); else the loop brakes [s]
+    planner_hold: NonNegFloat = 0.1
 
 
 class Metrics(Strict):

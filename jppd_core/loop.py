@@ -16,6 +16,13 @@ Watchdogs (SAFETY.md rules 4 and 5), each counted in ``fallbacks`` under its nam
 - ``non_finite_output`` (planner command or trajectory, filter command) and
   ``non_finite_command`` (whatever reaches the actuator input) -> brake: no NaN or inf reaches
   the actuator, which then enforces its limits per sample.
+
+A planner glitch (an exception or a non-finite output) is counted under its kind; its nominal
+command is the last valid plan's command (same world velocity) while that plan is at most
+``episode.planner_hold`` old (counted as ``planner_hold``; the safety filter checks it against
+this cycle's tracks like any nominal), else braking. A single glitch then does not make the
+robot dip in front of people walking behind it; two in a row brake. A declared failure
+(``ComponentFailure``, e.g. an infeasible MPC) brakes at once.
 """
 
 from __future__ import annotations
@@ -182,6 +189,8 @@ class ClosedLoop:
         self.world = world
         tracks: Tracks | None = None
         last_scan = -math.inf  # [s] stamp of the newest scan delivered
+        # the newest plan that passed the checks: (stamp [s], world velocity (2,) [m/s], yaw rate)
+        last_valid: tuple[float, np.ndarray, float] | None = None
         while world.cycle < 0:  # robot-free warm-up: the tracker builds histories
             obs = self._faulty_detections(world.observe())
             last_scan = float(obs.scan.stamp) if obs.scan is not None else last_scan
@@ -238,9 +247,19 @@ class ClosedLoop:
                 stamp=t, tracks=tracks, static_map=obs.static_map, robot_radius=sc.robot.radius,
                 dt=ep.control_period, scan=obs.scan))
             lat["guidance"].append(self.stack.guidance.last_latency_s)
-            plan = self._plan(obs, tracks, forecast, count)
+            plan, holdable = self._plan(obs, tracks, forecast, count)
             lat["planner"].append(self.stack.planner.last_latency_s)
-            nominal = plan.command if plan is not None else Command.stop()
+            if plan is not None:
+                nominal = plan.command
+                v_world = obs.frame.vectors_to_world(np.array([[nominal.vx, nominal.vy]]))[0]
+                last_valid = (plan.stamp, v_world, nominal.yaw_rate)
+            elif holdable and last_valid is not None and t - last_valid[0] <= ep.planner_hold + 1e-9:
+                # bridge one failed cycle with the same world velocity; the filter still checks it
+                v = obs.frame.vectors_to_frame(last_valid[1][None])[0]
+                nominal = Command(float(v[0]), float(v[1]), last_valid[2])
+                count("planner_hold", t, f"plan of {last_valid[0]:.2f} s")
+            else:
+                nominal = Command.stop()
             result = self._filter(obs, tracks, nominal, plan, count)
             lat["filter"].append(self.stack.safety_filter.last_latency_s)
             command = result.command
@@ -387,25 +406,32 @@ class ClosedLoop:
             return None
         return forecast
 
-    def _plan(self, obs: Observation, tracks: Tracks, forecast: Forecast | None, count) -> Plan | None:
+    def _plan(self, obs: Observation, tracks: Tracks, forecast: Forecast | None,
+              count) -> tuple[Plan | None, bool]:
+        """(plan or None, whether a failure may be bridged by ``planner_hold``).
+
+        A declared failure (``ComponentFailure``: the planner says it has no plan, e.g. an
+        infeasible MPC) brakes at once; an exception or a non-finite output is a glitch that one
+        held cycle may bridge.
+        """
         try:
             plan = self.stack.planner.plan(obs, tracks, forecast)
         except errors.ComponentFailure as exc:
             count(exc.kind, obs.stamp, str(exc))
-            return None
+            return None, False
         except Exception as exc:  # a plugin bug must not take the robot down: brake and count
             count("planner_exception", obs.stamp, f"{type(exc).__name__}: {exc}")
-            return None
+            return None, True
         plan = self.faults.on_plan(obs.stamp, plan)
         if not plan.command.is_finite():
             count("non_finite_output", obs.stamp, "planner command")
-            return None
+            return None, True
         if not np.all(np.isfinite(plan.trajectory)):  # the filter reads the plan too
             count("non_finite_output", obs.stamp, "planner trajectory")
-            return None
+            return None, True
         if plan.diagnostics.get("fallback"):  # the planner's own declared fallback (types.Plan)
             count("planner_fallback", obs.stamp, str(plan.diagnostics["fallback"]))
-        return plan
+        return plan, False
 
     def _filter(self, obs: Observation, tracks: Tracks, nominal: Command, plan: Plan | None, count) -> FilterResult:
         try:

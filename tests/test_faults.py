@@ -271,7 +271,9 @@ def test_figure_4_small_non_finite_planner_output(registry: Registry) -> None:
         for e in h.events:
             if e["kind"] == "fault/planner_non_finite":
                 k = round(e["t"] / 0.1)
-                assert k in caught and np.all(h.nominal_commands[k] == 0.0)  # brake in the same cycle
+                # replaced in the same cycle: the last valid command (planner_hold) or a brake
+                held = k > 0 and np.allclose(h.nominal_commands[k], h.nominal_commands[k - 1], atol=1e-9)
+                assert k in caught and (np.all(h.nominal_commands[k] == 0.0) or held)
                 spoiled += 1
         assert not (h.outcome == "collision" and h.robot_at_fault)
         fault_col.append(h.outcome == "collision")
@@ -302,3 +304,37 @@ def test_campaign_script_small_on_the_shared_space_families(figure: int, criteri
     assert "  non-finite executed commands: 0; actuator limit violations: 0" in lines
     rows = (tmp_path).glob(f"fig{figure}_*.jsonl")
     assert sum(len(f.read_text().splitlines()) for f in rows) == 3
+
+
+def test_planner_hold_bridges_one_failed_cycle_and_brakes_on_two(registry: Registry) -> None:
+    """A planner that fails on isolated cycles is bridged by its last valid command (counted
+    ``planner_hold``); on two failures in a row the second brakes; ``planner_hold: 0`` always brakes."""
+    from jppd_core.interfaces import Planner
+
+    class Flaky(Planner):
+        def __init__(self, inner: Planner, bad: set[int]):
+            super().__init__(inner.context)
+            self.inner, self.bad = inner, bad
+
+        def reset(self, seed: int) -> None:
+            self.inner.reset(seed)
+
+        def _plan(self, observation, tracks, forecast):  # type: ignore[no-untyped-def]
+            if round(observation.stamp / 0.1) in self.bad:
+                raise RuntimeError("hiccup")
+            return self.inner.plan(observation, tracks, forecast)
+
+    for hold in (0.1, 0.0):
+        sc = light(planner_hold=hold)
+        stack = build_stack(sc, registry)
+        stack.planner = Flaky(stack.planner, {10, 20, 21})
+        h = ClosedLoop(sc, stack, compute_twin=False).run(1000)
+        n = h.nominal_commands
+        assert h.fallbacks["planner_exception"] == 3
+        if hold:
+            assert h.fallbacks["planner_hold"] == 2  # cycles 10 and 20; 21 follows a failed one
+            assert np.allclose(n[10], n[9], atol=1e-9) and np.allclose(n[20], n[19], atol=1e-9)
+            assert np.any(n[10] != 0)  # it was moving: the hold is not a brake
+            assert np.all(n[21] == 0.0)
+        else:
+            assert "planner_hold" not in h.fallbacks and all(np.all(n[k] == 0.0) for k in (10, 20, 21))
