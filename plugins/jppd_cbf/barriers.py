@@ -151,14 +151,18 @@ def select_static(p: np.ndarray, segments: np.ndarray, discs: np.ndarray, r_ref:
 def _surface_distance(points: np.ndarray, segments: np.ndarray, discs: np.ndarray) -> np.ndarray:
     """(P,) [m] distance of each point (P, 2) to the nearest segment (S, 2, 2) or disc (D, 3) surface."""
     best = np.full(len(points), np.inf)
+    if len(points) == 0:
+        return best
     if len(segments):
         a, e = segments[None, :, 0], segments[None, :, 1] - segments[None, :, 0]  # (1, S, 2)
-        ee = np.sum(e * e, axis=-1)
-        t = np.clip(np.sum((points[:, None] - a) * e, axis=-1) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
-        best = np.min(np.linalg.norm(points[:, None] - (a + t[..., None] * e), axis=-1), axis=1)
+        ee = e[..., 0] ** 2 + e[..., 1] ** 2
+        rel = points[:, None] - a
+        t = np.clip((rel[..., 0] * e[..., 0] + rel[..., 1] * e[..., 1]) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+        off = rel - t[..., None] * e
+        best = np.hypot(off[..., 0], off[..., 1]).min(axis=1)
     if len(discs):
-        d = np.abs(np.linalg.norm(points[:, None] - discs[None, :, :2], axis=-1) - discs[None, :, 2])
-        best = np.minimum(best, np.min(d, axis=1))
+        rel = points[:, None] - discs[None, :, :2]
+        best = np.minimum(best, np.abs(np.hypot(rel[..., 0], rel[..., 1]) - discs[None, :, 2]).min(axis=1))
     return best
 
 
@@ -176,19 +180,22 @@ def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: 
     if cap == 0 or len(points) == 0:
         return Obstacles.empty()
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    gaps = np.linalg.norm(pts - p[None], axis=1) - r_ref
+    gaps = np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) - r_ref  # hypot: far less overhead than norm
     near = np.isfinite(gaps) & (gaps <= max_range)
     pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
     keep = ~(_surface_distance(pts, segments, discs) <= explained)
     if len(track_radii) and len(pts):
-        to_tracks = np.linalg.norm(pts[:, None] - track_positions[None], axis=-1) - track_radii[None]
+        d = pts[:, None] - track_positions[None]
+        to_tracks = np.hypot(d[..., 0], d[..., 1]) - track_radii[None]
         keep &= ~np.any(to_tracks <= explained, axis=1)
+    order = np.flatnonzero(keep)[np.argsort(gaps[keep], kind="stable")]
+    cand = pts[order]
+    alive = np.ones(len(order), bool)
     chosen: list[int] = []
-    for i in np.flatnonzero(keep)[np.argsort(gaps[keep], kind="stable")]:
-        if all(np.linalg.norm(pts[i] - pts[j]) >= separation for j in chosen):
-            chosen.append(int(i))
-            if len(chosen) == cap:
-                break
+    while len(chosen) < cap and alive.any():  # nearest first; drop what is too close to the pick
+        k = int(np.argmax(alive))
+        chosen.append(int(order[k]))
+        alive &= np.hypot(cand[:, 0] - cand[k, 0], cand[:, 1] - cand[k, 1]) >= separation
     n = len(chosen)
     return Obstacles(pts[chosen].reshape(n, 2), np.zeros((n, 2)), np.zeros(n), tuple(f"scan:{k}" for k in range(n)),
                      np.full(n, accel), np.zeros((n, 2, 2)))
