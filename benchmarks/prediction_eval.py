@@ -93,33 +93,21 @@ def main() -> int:
             h = loop.run(seed)
             arr = episode_arrays(h, loop.world.static_map, scenario.robot.kinematics == "holonomic")
             for prefix, (mdl, smp, g, robot_valid) in extra.items():
-                _score(rows, prefix, mdl, smp, g, robot_valid, episode_windows(arr, mdl.cfg.feature_spec(), args.stride))
+                _score(rows, ((prefix, robot_valid),), mdl, smp, g,
+                       episode_windows(arr, mdl.cfg.feature_spec(), args.stride))
             w = episode_windows(arr, spec, args.stride)
             if not w:
                 continue
-            for i in range(len(w["ego"])):
+            for i in range(len(w["ego"])):  # constant velocity on the same participants
                 mask = w["loss_mask"][i, 1:].all(-1) & w["valid"][i]  # participants present for all K
                 if not mask.any():
                     continue
                 truth = w["y0"][i, 1:][mask]  # (n, K, 2) displacements [m]
-                vel = w["agent_feat"][i, mask, 1:3]
-                cv = vel[:, None] * (np.arange(1, cfg.horizon + 1) * cfg.dt)[None, :, None]
+                cv = w["agent_feat"][i, mask, 1:3][:, None] * (np.arange(1, cfg.horizon + 1) * cfg.dt)[None, :, None]
                 err = np.linalg.norm(cv - truth, axis=-1)
                 rows["cv_ade"].extend(err.mean(-1))
                 rows["cv_fde"].extend(err[:, -1])
-                cond_t = {k: torch.from_numpy(w[k][i:i + 1]) for k in ("ego", "agent_hist", "hist_valid",
-                                                                     "agent_feat", "valid", "grid")}
-                for mode, robot_valid in (("joint", True), ("pred", False)):
-                    with torch.no_grad():
-                        enc = model.net.encode(cond_t, torch.tensor([robot_valid]))
-                    cond = _condition(w, i)
-                    out = sampler.sample(cond, enc, None, float(w["ego"][i, 8]), gen)
-                    samples = out.joint[:, 1:][:, mask] - cond.start[1:][mask][None, :, None]  # (M, n, K, 2)
-                    e_s = np.linalg.norm(samples - truth[None], axis=-1)  # (M, n, K)
-                    ade, fde = e_s.mean(-1), e_s[..., -1]
-                    rows[f"{mode}_minade"].extend(ade.min(0))
-                    rows[f"{mode}_minfde"].extend(fde.min(0))
-                    rows[f"{mode}_ade"].extend(ade.mean(0))
+            _score(rows, (("joint", True), ("pred", False)), model, sampler, gen, w)
     for r in sums.values():  # per-model participant counts (they equal n when the specs agree)
         for p in extra:
             r[f"{p}_n"] = len(r[f"{p}_ade"])  # type: ignore[assignment]
@@ -159,34 +147,36 @@ def main() -> int:
     return 0
 
 
-def _score(rows: dict[str, list[float]], prefix: str, model, sampler, gen, robot_valid: bool,
-           w: dict[str, np.ndarray]) -> None:
-    """Score one model's participant rows on the windows ``w`` of an episode (rows ``prefix_*``).
+def _score(rows: dict[str, list[float]], modes, model, sampler, gen, w: dict[str, np.ndarray]) -> None:
+    """Score one model's participant rows on the windows ``w`` of an episode.
 
     Args:
-        robot_valid: False for a predictor-role model (robot row encoded as absent).
+        modes: ((prefix, robot_valid), ...): rows ``prefix_*``; robot_valid False encodes the
+            robot row as absent (predictor mode, a predictor-role model). Per window the modes
+            draw from ``gen`` in this order.
     """
     import torch
 
     if not w:
         return
     for i in range(len(w["ego"])):
-        mask = w["loss_mask"][i, 1:].all(-1) & w["valid"][i]
+        mask = w["loss_mask"][i, 1:].all(-1) & w["valid"][i]  # participants present for all K
         if not mask.any():
             continue
         truth = w["y0"][i, 1:][mask]  # (n, K, 2) displacements [m]
         cond_t = {k: torch.from_numpy(w[k][i:i + 1]) for k in ("ego", "agent_hist", "hist_valid", "agent_feat",
                                                                  "valid", "grid")}
-        with torch.no_grad():
-            enc = model.net.encode(cond_t, torch.tensor([robot_valid]))
         cond = _condition(w, i)
-        out = sampler.sample(cond, enc, None, float(w["ego"][i, 8]), gen)
-        samples = out.joint[:, 1:][:, mask] - cond.start[1:][mask][None, :, None]  # (M, n, K, 2)
-        e_s = np.linalg.norm(samples - truth[None], axis=-1)  # (M, n, K)
-        ade, fde = e_s.mean(-1), e_s[..., -1]
-        rows[f"{prefix}_minade"].extend(ade.min(0))
-        rows[f"{prefix}_minfde"].extend(fde.min(0))
-        rows[f"{prefix}_ade"].extend(ade.mean(0))
+        for prefix, robot_valid in modes:
+            with torch.no_grad():
+                enc = model.net.encode(cond_t, torch.tensor([robot_valid]))
+            out = sampler.sample(cond, enc, None, float(w["ego"][i, 8]), gen)
+            samples = out.joint[:, 1:][:, mask] - cond.start[1:][mask][None, :, None]  # (M, n, K, 2)
+            e_s = np.linalg.norm(samples - truth[None], axis=-1)  # (M, n, K)
+            ade, fde = e_s.mean(-1), e_s[..., -1]
+            rows[f"{prefix}_minade"].extend(ade.min(0))
+            rows[f"{prefix}_minfde"].extend(fde.min(0))
+            rows[f"{prefix}_ade"].extend(ade.mean(0))
 
 
 def _condition(w: dict[str, np.ndarray], i: int):
