@@ -7,12 +7,19 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 
-class JointPlannerParams(BaseModel):
+class SamplingParams(BaseModel):
+    """What every component that samples a checkpoint takes: the file, S, M, the ODE step, threads."""
+
     model_config = ConfigDict(extra="forbid", frozen=True)
     checkpoint: str = "jppd.pt"
     steps: int = Field(10, ge=1, le=200)
     samples: int = Field(16, ge=1, le=256)
     method: Literal["euler", "midpoint", "heun"] = "euler"
+    threads: int = Field(1, ge=1)
+    seed_offset: int = 0
+
+
+class JointPlannerParams(SamplingParams):
     guidance: Literal["dspg", "fixed_repulsion", "none"] = "dspg"
     lambda_max: float = Field(5.0, ge=0)
     rho0: float = Field(0.5, ge=0, le=1)
@@ -23,8 +30,6 @@ class JointPlannerParams(BaseModel):
     warm_start: bool = False
     warm_rho: float = Field(0.5, ge=0, lt=1)
     segment_steps: int = Field(5, ge=1, le=64)
-    threads: int = Field(1, ge=1)
-    seed_offset: int = 0
 
 
 class BladeParams(JointPlannerParams):
@@ -40,13 +45,7 @@ class BladeParams(JointPlannerParams):
     guidance: Literal["dspg", "fixed_repulsion", "none"] = "fixed_repulsion"
 
 
-class DiffusionPredictorParams(BaseModel):
+class DiffusionPredictorParams(SamplingParams):
     """``diffusion_predictor``: the BLADE predictor stage as a stand-alone predictor."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
     checkpoint: str = "blade_predictor.pt"
-    steps: int = Field(10, ge=1, le=200)
-    samples: int = Field(16, ge=1, le=256)
-    method: Literal["euler", "midpoint", "heun"] = "euler"
-    threads: int = Field(1, ge=1)
-    seed_offset: int = 0
