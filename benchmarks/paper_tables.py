@@ -47,7 +47,7 @@ LATENCY_TARGET = 0.7  # issue 6: jppd / blade_separate at equal solver steps
 RUNS: dict[str, dict[str, Any]] = {
     "shared": {"suite": "scenarios/suites/shared_space.yaml",
                "methods": ["orca", "mpc_cv", "blade_separate", "blade_separate+cbf_qp", "jppd_uni", "jppd_fixedrep",
-                           "jppd_noguide", "jppd_ddpm", "jppd", "jppd+cbf_qp"],
+                           "jppd", "jppd+cbf_qp"],  # the issue's shared-space list; other ablations: aggregate
                "committed": (1, 50),
                # the full protocol runs every shared-space method with and without cbf_qp (issue 6)
                "full_extra": ["orca+cbf_qp", "mpc_cv+cbf_qp", "jppd_uni+cbf_qp", "jppd_fixedrep+cbf_qp"]},

@@ -132,12 +132,12 @@ def test_success_and_clearance_sentences_use_their_own_direction(tmp_path):
 def test_missing_and_partial_runs_are_labelled(tmp_path):
     root = tmp_path / "runs"
     methods = pt.RUNS["shared"]["methods"]
-    counts = {m: 20 for m in methods} | {"jppd_ddpm": 0}
+    counts = {m: 20 for m in methods} | {"jppd_fixedrep": 0}
     write_run(root / "shared", SHARED_FAMS, methods, counts, 50, paired={m: _paired(n=60) for m in methods})
     md = render(root, tmp_path)
-    assert "| jppd_ddpm | not measured yet (0 of 150 episodes) |" in md
+    assert "| jppd_fixedrep | not measured yet (0 of 150 episodes) |" in md
     assert "| jppd | 60 (partial: 60 of 150) |" in md
-    assert "| jppd_ddpm | not measured yet (0 of 50 episodes) |" in md  # per family too
+    assert "| jppd_fixedrep | not measured yet (0 of 50 episodes) |" in md  # per family too
     assert "partial run:" in md and "jppd 60/150" in md
     assert "shared-space: these come from a partial run" in says(md)
     # the aggregate run does not exist at all
@@ -153,7 +153,7 @@ def test_commands_appear_with_each_table(tmp_path):
     full_shared(root, _paired())
     md = render(root, tmp_path)
     bench = (f"jppd bench scenarios/suites/shared_space.yaml --methods orca,mpc_cv,blade_separate,"
-             f"blade_separate+cbf_qp,jppd_uni,jppd_fixedrep,jppd_noguide,jppd_ddpm,jppd,jppd+cbf_qp "
+             f"blade_separate+cbf_qp,jppd_uni,jppd_fixedrep,jppd,jppd+cbf_qp "
              f"--reference blade_separate --out {root / 'shared'}")
     assert bench + " --workers 2" in md
     assert bench + " --summarize-only --no-figures" in md
