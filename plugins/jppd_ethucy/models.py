@@ -41,6 +41,24 @@ class ConstantVelocity:
 
 
 Factory = Callable[[list[Recording]], ProtocolModel]
+
+
+def _social_lstm(train: list[Recording]) -> ProtocolModel:
+    from .social_lstm import social_lstm_factory  # torch is imported only when this row is asked for
+
+    return social_lstm_factory(train)
+
+
+def _social_lstm_mean(train: list[Recording]) -> ProtocolModel:
+    from .social_lstm import social_lstm_factory
+
+    return social_lstm_factory(train, mean_rollout=True)
+
+
 MODELS: dict[str, Factory] = {
     "constant_velocity": lambda train: ConstantVelocity(),
+    # Checkpoint per training set (plugins/jppd_ethucy/checkpoints/), trained by
+    # benchmarks/train_ethucy_predictor.py; sampling rollout (S joint samples) / mean rollout.
+    "social_lstm": _social_lstm,
+    "social_lstm_mean": _social_lstm_mean,
 }
