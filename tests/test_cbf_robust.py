@@ -236,3 +236,63 @@ def test_an_untracked_object_in_the_scan_slows_the_robot() -> None:
     assert out[0].status == "pass" and out[0].command.vx == pytest.approx(1.0)
     assert out[8].status in ("corrected", "released") and out[8].command.vx < 0.95
     assert any(lab.startswith("scan:") for lab in out[8].diagnostics["active_barriers"])
+
+
+def test_an_unexplained_point_may_already_be_walking_at_the_robot() -> None:
+    """A scan point's unknown closing speed enters its time-to-brake bound like a tracked
+    participant's: the row equals the bound of an obstacle closing at ``scan_speed``, and the
+    approach it allows shrinks as ``scan_speed`` grows (to 0 within reach of a walker)."""
+    pts = np.array([[1.2, 0.0]])
+    none = np.zeros((0, 2))
+    decel = 0.9 * LIMITS.max_accel
+    allowed = []
+    for speed in (0.0, 0.5, 1.0, 1.5):
+        ob = bar.select_scan(np.zeros(2), pts, np.zeros((0, 2, 2)), np.zeros((0, 3)), none, np.zeros(0), 0.2, 1.5,
+                             8, 0.15, 1.5, 0.3, speed)
+        assert ob.unknown_speed is not None and ob.unknown_speed[0] == speed
+        rows = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.05, 1.5, DT, decel, 2.0)
+        expected = -bar.brake_bound(np.array([1.2 - 0.25]), np.array([speed]), np.array([1.5]), DT, decel)
+        assert rows.g[0] == pytest.approx(float(max(expected[0], -1.5 * rows.h[0] / 2.4)), abs=1e-12)
+        allowed.append(-rows.g[0])  # closing speed toward the point the row allows [m/s]
+    assert all(a > b for a, b in zip(allowed, allowed[1:])), allowed
+
+
+OVERTAKER = (np.array([[0.15, -0.6]]), np.array([[-1.5, 0.3]]))  # position [m], velocity [m/s], planning frame
+
+
+def test_contact_direction_sees_an_overtaker_ahead() -> None:
+    """Someone 0.15 m behind and 0.6 m beside the robot, walking 1.5 m/s the robot's way (it drives
+    at 1 m/s) and drifting toward it: now moving on is a retreat (G), toward where they reach it
+    it is closing in (G_contact); with ``contact_horizon`` 0, or for someone not closing in, the
+    two agree."""
+    ob = bar.Obstacles(OVERTAKER[0], OVERTAKER[1], np.array([0.25]), ("track:0",))
+    on = np.array([-1.0, 0.0])  # the robot moving on, -x
+    rows = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.05, 1.5, contact_horizon=1.0)
+    assert rows.G[0] @ on > 0.0  # retreat under the direction of now
+    assert rows.G_contact[0] @ on < 0.0  # closing in on where they will be
+    flat = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.05, 1.5, contact_horizon=0.0)
+    assert np.array_equal(flat.G_contact, flat.G)
+    away = bar.Obstacles(OVERTAKER[0], -OVERTAKER[1], np.array([0.25]), ("track:0",))
+    leaving = bar.barrier_rows(np.zeros(2), np.eye(2), away, 0.2, 0.05, 1.5, contact_horizon=1.0)
+    assert np.array_equal(leaving.G_contact, leaving.G)
+
+
+def test_released_command_does_not_race_an_overtaker() -> None:
+    """Robot along a wall (0.05 m off it) at 1 m/s, a faster person drawing level on its open side
+    and drifting toward it: no command keeps every barrier. Judged toward where they are now the
+    least-violating command races ahead at full speed; with ``contact_horizon`` it slows down
+    as hard as it can (the person passes ahead)."""
+    wall = np.array([[[-5.0, 0.25], [5.0, 0.25]]])  # 0.05 m from the robot's edge
+    scene = scenes.Scene(LIMITS, DT, np.array([-1.0, 0.0]), OVERTAKER[0], OVERTAKER[1], np.array([0.25]), wall,
+                         np.zeros((0, 3)), Command(-0.5, 0.0, 0.0), 1.5, 0.05, 0.15)
+    out = {}
+    for horizon in (0.0, 1.0):
+        f = CbfQpFilter(make_context("holonomic", limits=LIMITS, control_period=DT), {"contact_horizon": horizon})
+        f.reset(0)
+        out[horizon] = f.filter(scene.request())
+        assert out[horizon].status == "released", out[horizon].diagnostics
+    race, slow = out[0.0].command, out[1.0].command
+    assert race.vx < -0.9  # full speed on, as far as the acceleration limit allows
+    assert slow.vx > race.vx + 0.1
+    assert slow.vx >= -1.0 + LIMITS.max_accel * DT - 1e-6  # slows as fast as the acceleration limit allows
+    assert abs(slow.vy) <= 1e-6 or slow.vy < 0.0  # and not into the wall

@@ -19,7 +19,8 @@ held constant over the cycle; a participant may deviate from it by its velocity 
 and by its acceleration ``a_p`` (a class-dependent bound, ``jppd_cbf.params``). With ``d`` the
 unit vector from the obstacle to ``p``, ``c_p = d . w + k sigma_d`` the worst-case closing speed
 of the participant now (``sigma_d = sqrt(d^T Sigma_v d)``, ``Sigma_v`` the velocity block of
-``Tracks.covariances``, ``k`` = ``velocity_sigmas``) and ``c = -d . J u`` the robot's closing
+``Tracks.covariances``, ``k`` = ``velocity_sigmas``; plus ``Obstacles.unknown_speed`` for a LiDAR
+point no track explains, whose motion one scan cannot show) and ``c = -d . J u`` the robot's closing
 speed under the decision ``u``, two bounds apply and the row keeps the tighter (both are of the
 form ``d . J u >= g``, so they merge into one row with ``g = max(g_cbf, g_brake)``; no extra row):
 
@@ -67,6 +68,7 @@ class Obstacles:
     labels: tuple[str, ...]  # (B,) "track:<id>", "segment:<k>", "disc:<k>", "scan:<k>"
     accel: np.ndarray | None = None  # (B,) [m/s^2] acceleration bound (None: 0, static)
     velocity_cov: np.ndarray | None = None  # (B, 2, 2) [m^2/s^2] velocity covariance (None: 0)
+    unknown_speed: np.ndarray | None = None  # (B,) [m/s] closing speed it may have unseen (None: 0)
 
     @staticmethod
     def empty() -> "Obstacles":
@@ -77,6 +79,9 @@ class Obstacles:
 
     def cov_or_zero(self) -> np.ndarray:
         return np.zeros((self.count, 2, 2)) if self.velocity_cov is None else self.velocity_cov
+
+    def unknown_or_zero(self) -> np.ndarray:
+        return np.zeros(self.count) if self.unknown_speed is None else self.unknown_speed
 
     @property
     def count(self) -> int:
@@ -92,6 +97,7 @@ class BarrierRows:
     h: np.ndarray  # (B,) [m^2] barrier values now
     distance: np.ndarray  # (B,) [m] ||p - o||
     labels: tuple[str, ...]
+    G_contact: np.ndarray | None = None  # (B, 2) ``G`` toward where the obstacle will be at contact
 
 
 def closest_points_on_segments(p: np.ndarray, segments: np.ndarray) -> np.ndarray:
@@ -168,14 +174,16 @@ def _surface_distance(points: np.ndarray, segments: np.ndarray, discs: np.ndarra
 
 def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: np.ndarray,
                 track_positions: np.ndarray, track_radii: np.ndarray, r_ref: float, max_range: float, cap: int,
-                explained: float, accel: float, separation: float) -> Obstacles:
+                explained: float, accel: float, separation: float, speed: float = 0.0) -> Obstacles:
     """LiDAR points (P, 2) [m] that neither the map nor a track explains, as point obstacles.
 
     A point within ``explained`` [m] of a static surface or of a tracked participant's disc is
     covered by that barrier already; the others are someone the tracker has not confirmed (a
     person just out of occlusion, two people merged into one cluster). Nearest first, at most
-    ``cap``, each at least ``separation`` [m] from those already taken; radius 0, at rest, with the
-    acceleration bound ``accel`` [m/s^2] (it may start moving toward the robot).
+    ``cap``, each at least ``separation`` [m] from those already taken; radius 0, velocity 0 with
+    an unknown closing speed up to ``speed`` [m/s] (a single scan says nothing of its motion:
+    it may be someone walking at the robot) and the acceleration bound ``accel`` [m/s^2], both
+    in the time-to-brake bound.
     """
     if cap == 0 or len(points) == 0:
         return Obstacles.empty()
@@ -198,7 +206,7 @@ def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: 
         alive &= np.hypot(cand[:, 0] - cand[k, 0], cand[:, 1] - cand[k, 1]) >= separation
     n = len(chosen)
     return Obstacles(pts[chosen].reshape(n, 2), np.zeros((n, 2)), np.zeros(n), tuple(f"scan:{k}" for k in range(n)),
-                     np.full(n, accel), np.zeros((n, 2, 2)))
+                     np.full(n, accel), np.zeros((n, 2, 2)), np.full(n, speed))
 
 
 def concat(*parts: Obstacles) -> Obstacles:
@@ -207,10 +215,12 @@ def concat(*parts: Obstacles) -> Obstacles:
     if not parts:
         return Obstacles.empty()
     robust = any(p.accel is not None or p.velocity_cov is not None for p in parts)
+    unknown = any(p.unknown_speed is not None for p in parts)
     return Obstacles(np.concatenate([p.centres for p in parts]), np.concatenate([p.velocities for p in parts]),
                      np.concatenate([p.radii for p in parts]), sum((p.labels for p in parts), ()),
                      np.concatenate([p.accel_or_zero() for p in parts]) if robust else None,
-                     np.concatenate([p.cov_or_zero() for p in parts]) if robust else None)
+                     np.concatenate([p.cov_or_zero() for p in parts]) if robust else None,
+                     np.concatenate([p.unknown_or_zero() for p in parts]) if unknown else None)
 
 
 def brake_bound(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, dt: float, decel: float) -> np.ndarray:
@@ -233,7 +243,7 @@ def brake_bound(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, dt: flo
 
 def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: float, margin: float,
                  alpha: float, dt: float = 0.0, decel: float = 0.0, velocity_sigmas: float = 0.0,
-                 robust_cbf: bool = False) -> BarrierRows:
+                 robust_cbf: bool = False, contact_horizon: float = 0.0) -> BarrierRows:
     """Normalised barrier rows for reference point ``p`` (2,) [m] with velocity ``J u`` (J (2, 2)).
 
     Args:
@@ -248,6 +258,13 @@ def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
         velocity_sigmas: how many standard deviations of the tracked velocity count as worst case.
         robust_cbf: also put the worst-case closing speed into the CBF row (bound 1), not only into
             the time-to-brake bound (bound 2).
+        contact_horizon: [s] longest look-ahead of ``G_contact`` (0: ``G_contact`` is ``G``).
+
+    ``G_contact`` is the row's direction taken from where the obstacle will be when it reaches
+    the robot: its centre moved on by its tracked velocity for the time it needs to close the gap
+    at its tracked closing speed (at most ``contact_horizon``; 0 for an obstacle not closing in).
+    Someone overtaking from behind is "behind" now, "ahead" at contact: moving on counts as
+    retreat under ``G`` and as closing in under ``G_contact`` (``CbfQpFilter._release_qp``).
     """
     diff = p[None] - obstacles.centres  # (B, 2) [m]
     dist = np.linalg.norm(diff, axis=1)
@@ -263,8 +280,19 @@ def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
     if obstacles.velocity_cov is not None and velocity_sigmas > 0.0:
         var = np.einsum("ij,ijk,ik->i", grad, obstacles.velocity_cov, grad)
         closing = tracked + velocity_sigmas * np.sqrt(np.maximum(var, 0.0))
+    if obstacles.unknown_speed is not None:
+        closing = closing + obstacles.unknown_speed
     g = (closing + accel * dt if robust_cbf else tracked) - alpha * h / scale
     if decel > 0.0:
         c_max = brake_bound(dist - R, closing, accel, dt, decel)
         g = np.where(ok, np.maximum(g, -c_max), g)
-    return BarrierRows(G, g, h, dist, obstacles.labels)
+    G_contact = G
+    if contact_horizon > 0.0:
+        gap = dist - R
+        tau = np.where((tracked > 0.0) & (gap > 0.0), np.minimum(gap / np.maximum(tracked, 1e-9), contact_horizon), 0.0)
+        if np.any(tau > 0.0):
+            ahead = diff - tau[:, None] * obstacles.velocities
+            far = np.linalg.norm(ahead, axis=1)
+            unit = np.where((far >= _COINCIDENT)[:, None], ahead / np.maximum(far, _COINCIDENT)[:, None], grad)
+            G_contact = np.where((tau > 0.0)[:, None], unit, grad) @ J
+    return BarrierRows(G, g, h, dist, obstacles.labels, G_contact)

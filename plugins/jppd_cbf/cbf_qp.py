@@ -190,21 +190,27 @@ class CbfQpFilter(SafetyFilter):
 
         A barrier row ``G_j u >= g_j`` with ``g_j > 0`` demands a retreat; its violation splits into
         the part below 0 (the robot closes in) and the part in ``[0, g_j]`` (it retreats too
-        slowly). The first gets an extra row ``G_j u >= 0`` with weight ``factor * rho_j``; a row
-        with ``g_j <= 0`` (approach at most ``-g_j``) is all "closing in" and just weighs
-        ``(1 + factor) rho_j``. In a pinch (someone walking at the robot from one side, a wall or
-        another person on the other) the released command then stops rather than backing into
-        the other side: a contact with a robot that is not closing in is not robot-at-fault.
+        slowly). The first gets an extra row ``Gc_j u >= 0`` with weight ``factor * rho_j``; a row
+        with ``g_j <= 0`` (approach at most ``-g_j``) is all "closing in": an extra row
+        ``Gc_j u >= g_j`` with that weight, merged into the row itself (``(1 + factor) rho_j``)
+        where ``Gc_j = G_j``. ``Gc`` is ``qp.G_contact``: the direction toward where the
+        participant will be at contact (``barriers.barrier_rows``), so racing ahead of someone
+        overtaking counts as closing in, not as retreat. In a pinch (someone walking at the robot
+        from one side, a wall or another person on the other) the released command then stops
+        rather than backing into the other side: a contact with a robot that is not closing in is
+        not robot-at-fault.
         """
         factor = self.params.release_no_approach_factor
         if factor <= 0.0:
             return qp
-        retreat = qp.g > 0.0
-        rho = np.where(retreat, qp.rho, qp.rho * (1.0 + factor))
-        return dataclasses.replace(qp, G=np.concatenate([qp.G, qp.G[retreat]]),
-                                   g=np.concatenate([qp.g, np.zeros(int(retreat.sum()))]),
-                                   rho=np.concatenate([rho, qp.rho[retreat] * factor]),
-                                   slots=np.concatenate([qp.slots, qp.slots[retreat]]))
+        Gc = qp.G if qp.G_contact is None else qp.G_contact
+        moved = np.any(Gc != qp.G, axis=1)
+        extra = (qp.g > 0.0) | moved  # rows that get a separate no-approach row
+        rho = np.where(extra, qp.rho, qp.rho * (1.0 + factor))
+        return dataclasses.replace(qp, G=np.concatenate([qp.G, Gc[extra]]),
+                                   g=np.concatenate([qp.g, np.minimum(qp.g[extra], 0.0)]),
+                                   rho=np.concatenate([rho, qp.rho[extra] * factor]),
+                                   slots=np.concatenate([qp.slots, qp.slots[extra]]), G_contact=None)
 
     def _osqp(self, qp: FilterQp, accept: Any) -> tuple[Solution, str]:
         """OSQP's two stages (``jppd_cbf.problem``), iteration-capped, every answer re-checked."""
@@ -272,13 +278,14 @@ class CbfQpFilter(SafetyFilter):
             return None, ()
         unexplained = bar.select_scan(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
                                       p.scan_range, p.scan_obstacles, p.scan_explained, p.scan_accel,
-                                      p.scan_separation)
+                                      p.scan_separation, p.scan_speed)
         rows = bar.barrier_rows(ref, J, bar.concat(people, static, unexplained), r_ref, p.margin, p.alpha, dt,
-                                p.brake_decel_fraction * limits.max_accel, p.velocity_sigmas, p.robust_cbf)
+                                p.brake_decel_fraction * limits.max_accel, p.velocity_sigmas, p.robust_cbf,
+                                p.contact_horizon)
         slots = np.concatenate([np.arange(people.count), p.max_participants + np.arange(static.count),
                                 p.max_participants + p.max_static + np.arange(unexplained.count)]).astype(int)
         qp = FilterQp(u_nom=u_nom, W=W, rho=self.slot_weights[slots], slots=slots, G=rows.G, g=rows.g, H=hard.H,
-                      lower=hard.lower, upper=hard.upper, box_lo=box_lo, box_hi=box_hi)
+                      lower=hard.lower, upper=hard.upper, box_lo=box_lo, box_hi=box_hi, G_contact=rows.G_contact)
         finite_lower = qp.lower[np.isfinite(qp.lower)]
         data = np.concatenate([qp.u_nom, qp.G.ravel(), qp.g, qp.H.ravel(), qp.upper, finite_lower])
         # NaN, inf, or magnitudes no base reaches (1e308 overflows OSQP's data checks, which then

@@ -20,10 +20,12 @@
 | `scan_explained` | 0.15 | m | a point this close to a static surface or a tracked participant's disc is explained by that barrier |
 | `scan_separation` | 0.3 | m | points chosen are at least this far apart (one row per nearby object, not per beam) |
 | `scan_accel` | 1.5 | m/s^2 | acceleration bound of such a point in the time-to-brake bound (it may be a person who starts moving) |
+| `scan_speed` | 1.0 | m/s | closing speed such a point may already have, unseen (one scan shows no motion: it may be someone walking at the robot), in the time-to-brake bound |
 | `lookahead` | 0.15 | m | unicycle: distance of the look-ahead point ahead of the centre |
 | `yaw_weight` | 0.05 | m^2 | unicycle: cost of a yaw-rate change relative to a speed change |
 | `max_reverse_speed` | 0.0 | m/s | unicycle: how fast the filter may command reversing (0: never) |
 | `release_no_approach_factor` | 100 | - | soft stage (released commands, exact solver): closing in on anyone weighs this many times more than falling short of a demanded retreat (`CbfQpFilter._release_qp`); 0: the plain soft QP (what OSQP solves) |
+| `contact_horizon` | 0.5 | s | release priority: "closing in" is judged toward where a participant will be when it reaches the robot (its tracked velocity, at most this far ahead): racing ahead of someone overtaking from behind counts as closing in (0: where it is now) |
 | `solver` | exact | - | `exact`: the two-variable QP solved by active-set enumeration (`jppd_cbf.exact2d`, bounded work, no iterations), OSQP only where it declines or its answer fails the re-check; `osqp`: OSQP every time |
 | `max_branching` | 6 | - | exact soft stage: at most this many barriers crossing the reachable box (2^k subsets); more: OSQP |
 | `eps_abs` | 1e-3 | - | OSQP absolute tolerance of the ADMM phase; polishing then solves the active set exactly (if it fails or the re-check rejects the answer, ADMM continues at 1/100 and 1/10,000 of the tolerances, then once more from a zero warm start); every row is re-checked within 1e-6 |
@@ -62,10 +64,12 @@ class CbfQpParams(BaseModel):
     scan_explained: float = Field(0.15, ge=0.0, le=2.0)  # [m]
     scan_separation: float = Field(0.3, gt=0.0, le=5.0)  # [m]
     scan_accel: float = Field(1.5, ge=0.0, le=20.0)  # [m/s^2]
+    scan_speed: float = Field(1.0, ge=0.0, le=5.0)  # [m/s]
     lookahead: float = Field(0.15, gt=0.0, le=2.0)  # [m]
     yaw_weight: float = Field(0.05, gt=0.0)  # [m^2]
     max_reverse_speed: float = Field(0.0, ge=0.0)  # [m/s]
     release_no_approach_factor: float = Field(100.0, ge=0.0, le=1e4)
+    contact_horizon: float = Field(0.5, ge=0.0, le=5.0)  # [s]
     solver: Literal["exact", "osqp"] = "exact"
     max_branching: int = Field(6, ge=0, le=8)
     eps_abs: float = Field(1e-3, gt=0.0, le=1e-2)
@@ -83,6 +87,6 @@ class CbfQpParams(BaseModel):
 
 
 ROBUST_OFF = {"participant_accel": 0.0, "class_accel": {}, "velocity_sigmas": 0.0, "brake_decel_fraction": 0.0,
-              "scan_obstacles": 0}
+              "scan_obstacles": 0, "contact_horizon": 0.0}
 """Parameters that reduce the barrier to the plain CBF of the issue (tracked velocity, no margin for
 acceleration or braking): the QP checks of SAFETY.md figures 1 and 2 are written for that form."""

@@ -48,6 +48,7 @@ class FilterQp:
     upper: np.ndarray  # (M,)
     box_lo: np.ndarray | None = None  # (2,) a box holding the hard set (the cycle's reachable decisions)
     box_hi: np.ndarray | None = None  # (2,)
+    G_contact: np.ndarray | None = None  # (B, 2) rows' directions at contact (release priority; None: G)
 
     @property
     def barriers(self) -> int:
