@@ -55,10 +55,26 @@ def _social_lstm_mean(train: list[Recording]) -> ProtocolModel:
     return social_lstm_factory(train, mean_rollout=True)
 
 
+def _diffusion_predictor(train: list[Recording]) -> ProtocolModel:
+    from .diffusion_rows import diffusion_factory  # torch only when asked for
+
+    return diffusion_factory(train, "diffusion_predictor")
+
+
+def _jppd(train: list[Recording]) -> ProtocolModel:
+    from .diffusion_rows import diffusion_factory
+
+    return diffusion_factory(train, "jppd")
+
+
 MODELS: dict[str, Factory] = {
     "constant_velocity": lambda train: ConstantVelocity(),
     # Checkpoint per training set (plugins/jppd_ethucy/checkpoints/), trained by
     # benchmarks/train_ethucy_predictor.py; sampling rollout (S joint samples) / mean rollout.
     "social_lstm": _social_lstm,
     "social_lstm_mean": _social_lstm_mean,
+    # Retrained at H = 8, K = 12, 0.4 s with the robot row absent (diffusion_rows.py); checkpoint
+    # per training set, trained by benchmarks/train_ethucy_diffusion.py.
+    "diffusion_predictor": _diffusion_predictor,  # BLADE stage 1 (predictor role)
+    "jppd": _jppd,  # the participant rows of the joint model (joint role, robot row masked)
 }
