@@ -78,3 +78,19 @@ MODELS: dict[str, Factory] = {
     "diffusion_predictor": _diffusion_predictor,  # BLADE stage 1 (predictor role)
     "jppd": _jppd,  # the participant rows of the joint model (joint role, robot row masked)
 }
+
+
+def _regime_row(name: str) -> Factory:
+    def factory(train: list[Recording]) -> ProtocolModel:
+        from .regimes import regime_factory  # torch only when asked for
+
+        return regime_factory(train, name)
+
+    return factory
+
+
+# The domain-correction regimes of the diffusion rows (regimes.py): trained on synthetic episodes
+# (zero_shot), + an MMD term against unlabelled real training-scene tracks (mmd), or fine-tuned on
+# them (finetune); benchmarks/train_ethucy_regimes.py trains each.
+MODELS.update({f"{m}@{r}": _regime_row(f"{m}@{r}") for m in ("diffusion_predictor", "jppd")
+               for r in ("zero_shot", "mmd", "finetune")})
