@@ -131,7 +131,9 @@ def _run_episode(task: dict[str, Any]) -> dict[str, Any]:
         "non_finite_executed": int((~np.isfinite(executed)).any(axis=1).sum()),
         "speed_limit_violations": int((speed > h.max_speed + 1e-9).sum()),
     }
-    accel = np.linalg.norm(np.diff(np.vstack([np.zeros((1, 2)), executed[:, :2]]), axis=0), axis=1) / dt
+    # against the velocity the actuator limits apply to: the robot's at the start of the cycle (a
+    # contact impulse can change it between two commands; differencing the commands would count it)
+    accel = np.linalg.norm(executed[:, :2] - h.robot_velocities[:len(executed)], axis=1) / dt
     rec["accel_limit_violations"] = int((accel > h.max_accel * (1 + 1e-9) + 1e-9).sum())
     events = h.events
     figure = task["figure"]

@@ -13,7 +13,8 @@ Each cycle, in the planning frame (robot at the origin):
    can always brake to a stop before contact: the derivation is in ``jppd_cbf.barriers``) and
    static segments / disc props (time-to-brake bound too), and for the nearest LiDAR points that
    neither a track nor the map explains (``scan_obstacles``: someone the tracker has not
-   confirmed yet, or two people merged into one cluster; at rest, with an acceleration bound).
+   confirmed yet, or two people merged into one cluster; velocity unknown: they may already be
+   walking at the robot at ``scan_speed``, and speed up at ``scan_accel``).
    Hard rows (``jppd_cbf.hard_set``): the inscribed
    speed 16-gon and the acceleration 16-gon around the current velocity, which always contain
    the braking command (holonomic), or speed / acceleration / yaw-rate boxes (unicycle).
@@ -36,8 +37,9 @@ Each cycle, in the planning frame (robot at the origin):
    recomputed in float64 (m/s, on the normalised rows). Above 1e-6 the least-violating command
    is released (status ``"released"``, a barrier violation, counted); else ``"corrected"``. In the
    exact solver's soft stage "least violating" puts closing in on anyone before falling short of
-   a demanded retreat (``release_no_approach_factor``, ``CbfQpFilter._release_qp``), so in a pinch
-   the released command stops rather than backs into someone else.
+   a demanded retreat (``release_no_approach_factor``, ``CbfQpFilter._release_qp``), judged toward
+   where each participant reaches the robot (``contact_horizon``), so in a pinch the released
+   command stops rather than backs into someone else or races someone overtaking.
 
 ``diagnostics``: ``correction_norm`` [m/s], ``active_constraints`` (rows within 1e-6 of a bound),
 ``active_barriers`` (labels ``track:<id>``, ``segment:<k>``, ``disc:<k>``, ``scan:<k>``), ``slack`` [m/s],
