@@ -8,6 +8,7 @@ by the re-check.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -218,8 +219,6 @@ def test_an_untracked_object_in_the_scan_slows_the_robot() -> None:
     """No track, nothing on the map, returns from an object 1.2 m ahead: with the scan barriers the
     full-speed nominal is slowed (the object may start toward the robot at 1.5 m/s^2); without them
     it passes untouched (what the tracker alone gives)."""
-    import dataclasses
-
     from jppd_core.types import LidarScan
 
     scene = scenes.Scene(LIMITS, DT, np.array([1.0, 0.0]), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
@@ -296,3 +295,19 @@ def test_released_command_does_not_race_an_overtaker() -> None:
     assert slow.vx > race.vx + 0.1
     assert slow.vx >= -1.0 + LIMITS.max_accel * DT - 1e-6  # slows as fast as the acceleration limit allows
     assert abs(slow.vy) <= 1e-6 or slow.vy < 0.0  # and not into the wall
+
+
+def test_without_credit_for_opening_the_robot_keeps_its_stopping_distance_behind_a_leader() -> None:
+    """Someone 0.5 m ahead (gap) walking away at 0.9 m/s: credited with the opening speed the
+    robot may follow at full speed; without the credit it may approach only as fast as it can
+    stop within the gap, as if the leader stood still (the CBF row itself still uses the tracked
+    velocity)."""
+    ob = bar.Obstacles(np.array([[0.95, 0.0]]), np.array([[0.9, 0.0]]), np.array([0.25]), ("track:0",),
+                       np.array([1.5]), np.zeros((1, 2, 2)))
+    decel = 0.9 * LIMITS.max_accel
+    credited = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.0, 1.5, DT, decel, 2.0)
+    strict = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.0, 1.5, DT, decel, 2.0, credit_opening=False)
+    as_if_standing = -bar.brake_bound(np.array([0.5]), np.zeros(1), np.array([1.5]), DT, decel)[0]
+    assert -credited.g[0] > 1.0  # following at 1 m/s is allowed
+    assert strict.g[0] == pytest.approx(as_if_standing, abs=1e-12)  # the time-to-brake bound of a standing leader
+    assert -strict.g[0] < 1.0

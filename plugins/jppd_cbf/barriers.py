@@ -243,7 +243,8 @@ def brake_bound(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, dt: flo
 
 def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: float, margin: float,
                  alpha: float, dt: float = 0.0, decel: float = 0.0, velocity_sigmas: float = 0.0,
-                 robust_cbf: bool = False, contact_horizon: float = 0.0) -> BarrierRows:
+                 robust_cbf: bool = False, contact_horizon: float = 0.0,
+                 credit_opening: bool = True) -> BarrierRows:
     """Normalised barrier rows for reference point ``p`` (2,) [m] with velocity ``J u`` (J (2, 2)).
 
     Args:
@@ -259,6 +260,9 @@ def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
         robust_cbf: also put the worst-case closing speed into the CBF row (bound 1), not only into
             the time-to-brake bound (bound 2).
         contact_horizon: [s] longest look-ahead of ``G_contact`` (0: ``G_contact`` is ``G``).
+        credit_opening: the time-to-brake bound credits an obstacle walking away with its opening
+            speed (False: it may stop at once, faster than its acceleration bound: walkers stop by
+            bumping into something, which the bound on their acceleration does not cover).
 
     ``G_contact`` is the row's direction taken from where the obstacle will be when it reaches
     the robot: its centre moved on by its tracked velocity for the time it needs to close the gap
@@ -284,7 +288,7 @@ def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
         closing = closing + obstacles.unknown_speed
     g = (closing + accel * dt if robust_cbf else tracked) - alpha * h / scale
     if decel > 0.0:
-        c_max = brake_bound(dist - R, closing, accel, dt, decel)
+        c_max = brake_bound(dist - R, closing if credit_opening else np.maximum(closing, 0.0), accel, dt, decel)
         g = np.where(ok, np.maximum(g, -c_max), g)
     G_contact = G
     if contact_horizon > 0.0:

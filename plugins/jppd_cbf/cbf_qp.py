@@ -283,7 +283,7 @@ class CbfQpFilter(SafetyFilter):
                                       p.scan_separation, p.scan_speed)
         rows = bar.barrier_rows(ref, J, bar.concat(people, static, unexplained), r_ref, p.margin, p.alpha, dt,
                                 p.brake_decel_fraction * limits.max_accel, p.velocity_sigmas, p.robust_cbf,
-                                p.contact_horizon)
+                                p.contact_horizon, p.credit_opening)
         slots = np.concatenate([np.arange(people.count), p.max_participants + np.arange(static.count),
                                 p.max_participants + p.max_static + np.arange(unexplained.count)]).astype(int)
         qp = FilterQp(u_nom=u_nom, W=W, rho=self.slot_weights[slots], slots=slots, G=rows.G, g=rows.g, H=hard.H,
