@@ -18,20 +18,23 @@ as an uninterrupted run on the same machine and thread count.
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from pathlib import Path
 
-import torch
+from jppd_ethucy.diffusion_rows import (
+    DEFAULT_CHECKPOINT_DIR,
+    ROLES,
+    DiffusionRowParams,
+    checkpoint_path,
+    train_and_save,
+)
+from jppd_ethucy.loader import ANNOTATION_PERIOD_S, split_files
+from jppd_ethucy.run_state import RunState
+from jppd_ethucy.social_lstm import data_fingerprint
 
 from jppd_core.errors import UserError
 from jppd_core.sim.recorded import load_recording
-from jppd_ethucy.diffusion_rows import (DEFAULT_CHECKPOINT_DIR, ROLES, DiffusionRowParams, checkpoint_path,
-                                        train_and_save)
-from jppd_ethucy.loader import ANNOTATION_PERIOD_S, split_files
-from jppd_ethucy.social_lstm import data_fingerprint
 
 DEFAULT_WORK = Path("/tmp/jppd_runs/ethucy_diffusion")
 
@@ -59,27 +62,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train_ethucy_diffusion: {exc}", file=sys.stderr)
         return 2
     target = checkpoint_path(args.model, [r.name for r in train], args.out)
-    state_path = args.work / f"{target.stem}.state.pt"
     # The state resumes only the very same run: data, model and parameters.
-    key = {"model": args.model, "params": params.model_dump(), "fingerprint": data_fingerprint(train)}
-    key_path = state_path.with_suffix(".json")
-    if state_path.is_file() and (not key_path.is_file() or json.loads(key_path.read_text()) != key):
-        print(f"{state_path}: training state of another run (data, model or parameters differ); delete it to "
-              f"start over", file=sys.stderr)
+    state = RunState(args.work, target.stem, {"model": args.model, "params": params.model_dump(),
+                                              "fingerprint": data_fingerprint(train)})
+    if (clash := state.clash()) is not None:
+        print(clash, file=sys.stderr)
         return 2
-
-    def resume() -> dict | None:
-        if not state_path.is_file():
-            return None
-        print(f"resuming from {state_path}", flush=True)
-        return torch.load(state_path, map_location="cpu", weights_only=True)
-
-    def save_state(state: dict) -> None:
-        args.work.mkdir(parents=True, exist_ok=True)
-        tmp = state_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, state_path)
-        key_path.write_text(json.dumps(key) + "\n")
 
     print(f"split {args.scene}: test {[p.stem for p in test_files]}, training {[r.name for r in train]}, "
           f"model {args.model} ({ROLES[args.model]} role), {params.steps} steps, {params.threads} thread(s)",
@@ -93,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         last[:] = [now, step]
         print(f"step {step}/{params.steps}  flow loss {loss:.4f}  {rate:.2f} steps/s  {now - t0:.0f} s", flush=True)
 
-    path, _ = train_and_save(args.model, train, args.out, params, progress, resume=resume, save_state=save_state)
+    path, _ = train_and_save(args.model, train, args.out, params, progress, resume=state.resume, save_state=state.save)
     print(f"wrote {path} ({path.stat().st_size} bytes) and {path.with_suffix('.json').name} "
           f"in {time.perf_counter() - t0:.0f} s", flush=True)
     return 0

@@ -23,21 +23,19 @@ same command continues from it; a state of another run is refused (exit 2).
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
 import time
 from pathlib import Path
 
-import torch
-
-from jppd_core.errors import UserError
-from jppd_core.sim.recorded import load_recording
 from jppd_ethucy import regimes as rg
 from jppd_ethucy.diffusion_rows import DEFAULT_CHECKPOINT_DIR, ROLES
 from jppd_ethucy.loader import ANNOTATION_PERIOD_S, split_files
+from jppd_ethucy.run_state import RunState
 from jppd_ethucy.social_lstm import data_fingerprint
 from jppd_ethucy.synthetic import load_synthetic
+
+from jppd_core.errors import UserError
+from jppd_core.sim.recorded import load_recording
 
 DEFAULT_WORK = Path("/tmp/jppd_runs/ethucy_regimes")
 
@@ -84,30 +82,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"train_ethucy_regimes: {exc}", file=sys.stderr)
         return 2
     target = rg.checkpoint_path(args.model, args.regime, [r.name for r in train], args.out)
-    state_path = args.work / f"{target.stem}.state.pt"
     # The state resumes only the very same run: data, model, regime and parameters.
-    # (through JSON, as it is stored: tuples become lists)
-    key = json.loads(json.dumps({"model": args.model, "regime": args.regime, "params": params.model_dump(),
-                                 "regime_params": rp.model_dump(), "real": data_fingerprint(train) if train else None,
-                                 "synthetic": syn.fingerprint if syn else None}))
-    key_path = state_path.with_suffix(".json")
-    if state_path.is_file() and (not key_path.is_file() or json.loads(key_path.read_text()) != key):
-        print(f"{state_path}: training state of another run (data, model, regime or parameters differ); "
-              f"delete it to start over", file=sys.stderr)
+    state = RunState(args.work, target.stem,
+                     {"model": args.model, "regime": args.regime, "params": params.model_dump(),
+                      "regime_params": rp.model_dump(), "real": data_fingerprint(train) if train else None,
+                      "synthetic": syn.fingerprint if syn else None})
+    if (clash := state.clash()) is not None:
+        print(clash, file=sys.stderr)
         return 2
-
-    def resume() -> dict | None:
-        if not state_path.is_file():
-            return None
-        print(f"resuming from {state_path}", flush=True)
-        return torch.load(state_path, map_location="cpu", weights_only=True)
-
-    def save_state(state: dict) -> None:
-        args.work.mkdir(parents=True, exist_ok=True)
-        tmp = state_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        os.replace(tmp, state_path)
-        key_path.write_text(json.dumps(key) + "\n")
 
     split = "none (synthetic only: every split reuses it)" if args.regime == "zero_shot" else \
         f"{args.scene}: test {test_names} (not read), training {[r.name for r in train]}"
@@ -124,8 +106,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         path, _ = rg.train_and_save_regime(args.model, args.regime, args.out, synthetic=syn, train=train,
-                                           params=params, rp=rp, progress=progress, resume=resume,
-                                           save_state=save_state)
+                                           params=params, rp=rp, progress=progress, resume=state.resume,
+                                           save_state=state.save)
     except UserError as exc:
         print("\n".join(exc.lines), file=sys.stderr)
         return 2
