@@ -21,6 +21,7 @@ from jppd_ethucy.social_lstm import group_ids
 from jppd_ethucy.synthetic import load_synthetic, robot_condition
 from jppd_ethucy.windows import make_windows
 from jppd_joint import flow
+from jppd_joint.checkpoint import sha256_of
 from jppd_joint.features import FeatureSpec, build_condition, canonical_rotation
 from jppd_joint.synthetic import synthetic_episode
 
@@ -296,7 +297,7 @@ def test_finetune_starts_from_the_zero_shot_weights(tmp_path: Path) -> None:
     for k, v in zero.state_dict().items():
         assert torch.equal(v, net.state_dict()[k]), k
     _, _, meta = rg.load_regime(path, "jppd", "finetune")
-    assert meta["init_sha256"] == dr.sha256_of(zpath) and meta["train_scenes"] == ["a"]
+    assert meta["init_sha256"] == sha256_of(zpath) and meta["train_scenes"] == ["a"]
     assert net.cfg.sigma_data == zero.cfg.sigma_data  # the zero-shot scale is kept
     _, moved = rg.train_and_save_regime("jppd", "finetune", ck, train=real, params=TINY.model_copy(update={"steps": 2}))
     assert any(not torch.equal(v, moved.state_dict()[k]) for k, v in zero.state_dict().items())

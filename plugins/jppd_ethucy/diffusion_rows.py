@@ -71,7 +71,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from jppd_core.errors import UserError
 from jppd_core.sim.recorded import Recording
 from jppd_joint import flow
-from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint, sha256_of
+from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint
 from jppd_joint.features import AGENT_FEATURES, CLASS_CODES, EGO_FEATURES, SDF_CLIP
 from jppd_joint.model import Encoding
 from jppd_joint.model_config import ModelConfig
@@ -79,6 +79,7 @@ from jppd_joint.training.dataset import sigma_data
 from jppd_joint.training.loop import _lr
 
 from .social_lstm import data_fingerprint, group_ids
+from .sidecar import read_verified
 from .windows import OBS_STEPS, PRED_STEPS, ObservedWindows, Windows, backward_velocity, make_windows
 
 FORMAT = "jppd-ethucy-diffusion/1"
@@ -454,18 +455,7 @@ def load_row(path: str | Path, model_name: str) -> tuple[JointModel, DiffusionRo
     """Load and verify ``path`` + ``path.json`` for row ``model_name``; UserError naming the problem."""
     path = Path(path)
     side = path.with_suffix(".json")
-    for f in (path, side):
-        if not f.is_file():
-            raise UserError(f"{f}: {model_name} checkpoint file not found")
-    try:
-        info = json.loads(side.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{side}: not JSON ({exc})") from None
-    if not isinstance(info, dict) or info.get("format") != FORMAT or info.get("model") != model_name:
-        raise UserError(f"{side}: expected format {FORMAT!r} of model {model_name!r}")
-    digest = sha256_of(path)
-    if info.get("sha256") != digest:
-        raise UserError(f"{path}: sha256 {digest} does not match the recorded {info.get('sha256')} ({side.name})")
+    info, digest = read_verified(path, model_name, {"format": FORMAT, "model": model_name})
     try:
         params = DiffusionRowParams.model_validate(info.get("params"))
     except ValidationError as exc:

@@ -53,6 +53,7 @@ from jppd_core.errors import UserError
 from jppd_core.sim.recorded import Recording
 from jppd_joint.checkpoint import sha256_of
 
+from .sidecar import read_verified
 from .windows import ObservedWindows, Windows, make_windows
 
 FORMAT = "jppd-ethucy-social-lstm/1"
@@ -379,18 +380,7 @@ def load_checkpoint(path: str | Path) -> tuple[SocialLSTMNet, dict[str, Any]]:
     """Load and verify ``path`` + ``path.json``; UserError naming the file and the problem."""
     path = Path(path)
     side = path.with_suffix(".json")
-    for f in (path, side):
-        if not f.is_file():
-            raise UserError(f"{f}: social_lstm checkpoint file not found")
-    try:
-        info = json.loads(side.read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{side}: not JSON ({exc})") from None
-    if not isinstance(info, dict) or info.get("format") != FORMAT:
-        raise UserError(f"{side}: format: expected {FORMAT!r}")
-    digest = sha256_of(path)
-    if info.get("sha256") != digest:
-        raise UserError(f"{path}: sha256 {digest} does not match the recorded {info.get('sha256')} ({side.name})")
+    info, _ = read_verified(path, "social_lstm", {"format": FORMAT})
     try:
         params = SocialLSTMParams.model_validate(info.get("config"))
     except ValidationError as exc:
