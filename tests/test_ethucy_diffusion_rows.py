@@ -24,6 +24,8 @@ from jppd_joint.safety_cost import CostWeights
 from jppd_joint.sampler import GuidanceSettings, JointSampler
 from jppd_joint.training.losses import LossWeights, joint_loss
 
+from ethucy_scenes import write_walkers
+
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dr.DiffusionRowParams(d_model=32, blocks=1, heads=2, batch=16, steps=3, warmup=0)
 
@@ -54,17 +56,6 @@ def _synthetic_windows(groups: int, per_group: int, seed: int, noise: float = 0.
     return Windows(obs, t[:, 8:])
 
 
-def _scene_file(tmp_path: Path, name: str, peds: int = 3, rows: int = 24, seed: int = 0) -> Path:
-    """A scene of ``peds`` walkers abreast, straight with noise, all in every frame."""
-    rng = np.random.default_rng(seed)
-    lines = []
-    for i in range(peds):
-        v = np.array([1.0 + 0.2 * rng.normal(), 0.1 * rng.normal()])
-        xy = np.array([0.0, 0.8 * i]) + np.arange(rows)[:, None] * 0.4 * v + 0.02 * rng.normal(size=(rows, 2))
-        lines += [f"{10.0 * k}\t{float(i + 1)}\t{x!r}\t{y!r}\n" for k, (x, y) in enumerate(xy.tolist())]
-    path = tmp_path / f"{name}.txt"
-    path.write_text("".join(lines))
-    return path
 
 
 def _model(name: str = "diffusion_predictor", seed: int = 0, sigma: float = 1.5) -> JointModel:
@@ -159,7 +150,7 @@ def test_changing_the_future_changes_no_input() -> None:
 
 def test_no_future_leak_into_predictions(tmp_path: Path) -> None:
     """Moving walker 2's first future position changes no prediction of the windows ending before it."""
-    path = _scene_file(tmp_path, "s", peds=3, rows=21, seed=5)
+    path = write_walkers(tmp_path, "s", peds=3, rows=21, seed=5)
     w = make_windows([load_recording(path)])
     row = dr.DiffusionRow(_model())
     before = row.predict(w.observed, 4, 12, np.random.default_rng(0))
@@ -280,7 +271,7 @@ def test_predictions_are_seeded_shaped_and_world_framed() -> None:
 
 
 def test_checkpoint_round_trip_role_and_tampering(tmp_path: Path) -> None:
-    recs = [load_recording(_scene_file(tmp_path, n, seed=k)) for k, n in enumerate(("b", "a"))]
+    recs = [load_recording(write_walkers(tmp_path, n, seed=k)) for k, n in enumerate(("b", "a"))]
     path, net = dr.train_and_save("jppd", recs, tmp_path / "ck", TINY)
     assert path == tmp_path / "ck" / "jppd__a+b.pt"
     info = json.loads(path.with_suffix(".json").read_text())
@@ -298,7 +289,7 @@ def test_checkpoint_round_trip_role_and_tampering(tmp_path: Path) -> None:
     with pytest.raises(UserError, match="a joint model"):
         dr.diffusion_factory(recs, "diffusion_predictor", checkpoint_dir=tmp_path / "ck")
     (tmp_path / "x").mkdir()
-    other = [load_recording(_scene_file(tmp_path / "x", n, seed=9)) for n in ("a", "b")]  # same names
+    other = [load_recording(write_walkers(tmp_path / "x", n, seed=9)) for n in ("a", "b")]  # same names
     with pytest.raises(UserError, match="trained on different data"):
         dr.diffusion_factory(other, "jppd", checkpoint_dir=tmp_path / "ck")
     raw = bytearray(path.read_bytes())
@@ -315,7 +306,7 @@ def test_missing_checkpoint_exits_2_then_the_script_trains_it(
     data = tmp_path / "data"
     data.mkdir()
     for k, s in enumerate(("biwi_eth", "biwi_hotel")):
-        _scene_file(data, s, seed=k)
+        write_walkers(data, s, seed=k)
     monkeypatch.setattr(dr, "DEFAULT_CHECKPOINT_DIR", tmp_path / "ck")
     args = ["predict-eval", "--data", str(data), "--scene", "eth", "--model", name, "--samples", "3"]
     assert cli.main(args) == 2

@@ -16,6 +16,8 @@ from jppd_core.sim.recorded import load_recording
 from jppd_ethucy import social_lstm as sl
 from jppd_ethucy.windows import ObservedWindows, Windows, make_windows
 
+from ethucy_scenes import write_walkers
+
 SMALL = sl.SocialLSTMParams(embed_dim=8, hidden_dim=16, steps=3, batch_windows=16)
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -27,17 +29,6 @@ def _one_thread():
     torch.set_num_threads(before)  # the predictor sets its own count; give the session its own back
 
 
-def _scene_file(tmp_path: Path, name: str, peds: int = 3, rows: int = 24, seed: int = 0) -> Path:
-    """A scene of ``peds`` walkers abreast (0.8 m apart), straight with noise, all in every frame."""
-    rng = np.random.default_rng(seed)
-    lines = []
-    for i in range(peds):
-        v = np.array([1.0 + 0.2 * rng.normal(), 0.1 * rng.normal()])
-        xy = np.array([0.0, 0.8 * i]) + np.arange(rows)[:, None] * 0.4 * v + 0.02 * rng.normal(size=(rows, 2))
-        lines += [f"{10.0 * k}\t{float(i + 1)}\t{x!r}\t{y!r}\n" for k, (x, y) in enumerate(xy.tolist())]
-    path = tmp_path / f"{name}.txt"
-    path.write_text("".join(lines))
-    return path
 
 
 def _synthetic_windows(groups: int, per_group: int, seed: int) -> Windows:
@@ -127,7 +118,7 @@ def test_training_is_seeded_and_lowers_the_loss() -> None:
 
 def test_no_future_leak(tmp_path: Path) -> None:
     """Moving walker 2's first future position changes no prediction of the windows ending before it."""
-    path = _scene_file(tmp_path, "s", peds=3, rows=21, seed=5)
+    path = write_walkers(tmp_path, "s", peds=3, rows=21, seed=5)
     w = make_windows([load_recording(path)])
     assert w.observed.count == 6  # 3 walkers x 2 window starts
     p = sl.SocialLSTMPredictor(_net())
@@ -146,7 +137,7 @@ def test_no_future_leak(tmp_path: Path) -> None:
 
 
 def test_checkpoint_round_trip_and_tampering(tmp_path: Path) -> None:
-    recs = [load_recording(_scene_file(tmp_path, n, seed=k)) for k, n in enumerate(("b", "a"))]
+    recs = [load_recording(write_walkers(tmp_path, n, seed=k)) for k, n in enumerate(("b", "a"))]
     path, net = sl.train_and_save(recs, tmp_path / "ck", SMALL)
     assert path == tmp_path / "ck" / "social_lstm__a+b.pt"
     meta = json.loads(path.with_suffix(".json").read_text())
@@ -155,7 +146,7 @@ def test_checkpoint_round_trip_and_tampering(tmp_path: Path) -> None:
     w = make_windows(recs)
     np.testing.assert_array_equal(loaded.predict_mean(w.observed, 12), sl.SocialLSTMPredictor(net).predict_mean(w.observed, 12))
     (tmp_path / "x").mkdir()
-    other = [load_recording(_scene_file(tmp_path / "x", n, seed=9)) for n in ("a", "b")]  # same names
+    other = [load_recording(write_walkers(tmp_path / "x", n, seed=9)) for n in ("a", "b")]  # same names
     with pytest.raises(UserError, match="trained on different data"):
         sl.social_lstm_factory(other, checkpoint_dir=tmp_path / "ck")
     raw = bytearray(path.read_bytes())
@@ -166,7 +157,7 @@ def test_checkpoint_round_trip_and_tampering(tmp_path: Path) -> None:
 
 
 def test_pickle_payload_is_refused_even_with_a_matching_sha256(tmp_path: Path) -> None:
-    recs = [load_recording(_scene_file(tmp_path, "a"))]
+    recs = [load_recording(write_walkers(tmp_path, "a"))]
     path, _ = sl.train_and_save(recs, tmp_path, SMALL)
     torch.save({"evil": _Payload()}, path)  # an arbitrary class: not weights-only loadable
     info = json.loads(path.with_suffix(".json").read_text())
@@ -181,7 +172,7 @@ def test_missing_checkpoint_exits_2_naming_it_and_the_training_command(
     data = tmp_path / "data"
     data.mkdir()
     for k, s in enumerate(("biwi_eth", "biwi_hotel")):
-        _scene_file(data, s, seed=k)
+        write_walkers(data, s, seed=k)
     monkeypatch.setattr(sl, "DEFAULT_CHECKPOINT_DIR", tmp_path / "ck")
     args = ["predict-eval", "--data", str(data), "--scene", "eth", "--model", "social_lstm", "--samples", "3"]
     assert cli.main(args) == 2
