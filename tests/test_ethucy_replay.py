@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -136,3 +137,30 @@ def test_replay_episode_with_orca_on_students003(ethucy_dir: Path, registry: Reg
     m = episode_metrics(h, sc.metrics)
     assert m["induced_deviation_m"] is None and h.twin is None
     assert m["min_clearance_m"] is not None  # people came into range of the robot
+
+
+def _row(planner: str, start: float, success: bool, collision: bool = False, fault: bool | None = None,
+         occupied: bool = False) -> dict:
+    return {"scene": "students003", "start_time": start, "planner": planner, "success": success,
+            "collision": collision, "robot_at_fault": fault, "time_to_goal_s": 12.0 if success else None,
+            "min_clearance_m": 0.1, "near_misses": 1, "pred_min_ade_m": None, "pred_mean_ade_m": None,
+            "start_occupied": occupied}
+
+
+def test_replay_table_pairs_episodes_and_drops_occupied_starts(tmp_path: Path) -> None:
+    from jppd_ethucy.replay_table import common_episodes, load_rows, table
+
+    rows = [_row("orca", 10, True), _row("orca", 20, False, True, True), _row("orca", 30, True, occupied=True),
+            _row("orca", 40, True),  # only orca ran start 40
+            _row("jppd@zero_shot", 10, False, True, False), _row("jppd@zero_shot", 20, True),
+            _row("jppd@zero_shot", 30, True, occupied=True)]
+    path = tmp_path / "rows.jsonl"
+    path.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    loaded = load_rows([path])
+    assert common_episodes(loaded) == [("students003", 10.0), ("students003", 20.0)]
+    lines = table(loaded, "jppd@zero_shot")
+    orca = next(line for line in lines if line.startswith("| orca "))
+    cells = [c.strip() for c in orca.strip("|").split("|")]
+    assert cells[1] == "2" and cells[2].startswith("1/2") and cells[3] == "1 (1 / 0)"
+    assert cells[9] == "n/a"  # no twin: induced deviation is not zero, it is not available
+    assert cells[10].startswith("+0 pp")  # one win and one loss against the reference

@@ -53,8 +53,15 @@ def grid_distance(points: torch.Tensor, grid: torch.Tensor, extent: float, clip:
 
 
 def joint_loss(model: JointModel, batch: dict[str, torch.Tensor], sigma: float, weights: LossWeights,
-               cost: CostWeights, generator: torch.Generator) -> tuple[torch.Tensor, dict[str, float]]:
-    """One batch's loss and its parts. ``batch`` holds the dataset FIELDS as tensors (metres)."""
+               cost: CostWeights, generator: torch.Generator,
+               extras: dict[str, torch.Tensor] | None = None) -> tuple[torch.Tensor, dict[str, float]]:
+    """One batch's loss and its parts. ``batch`` holds the dataset FIELDS as tensors (metres).
+
+    A sample whose robot row is not imitated (``loss_mask[:, 0]`` all False: a real recording
+    with a pedestrian standing in for the robot, ``jppd_ethucy.native_regimes``) gets no safety or
+    CLF term either. ``extras``, when given, receives ``y0_hat`` (B, A, K, 2) (units of sigma,
+    with the graph) and the flow time ``rho`` (B,) for terms a caller adds (flow objective only).
+    """
     cfg = model.cfg
     y0 = batch["y0"] / sigma
     b, a, k, _ = y0.shape
@@ -77,6 +84,8 @@ def joint_loss(model: JointModel, batch: dict[str, torch.Tensor], sigma: float, 
         if cfg.role == "planner":
             y0_hat = torch.cat([y0_hat[:, :1], y0[:, 1:]], dim=1)
         signal = torch.ones(b)
+        if extras is not None:
+            extras.update(y0_hat=y0_hat, rho=rho)
     else:
         if cfg.role == "planner":
             raise ValueError("the BLADE planner stage is a flow-matching model (objective: flow)")
@@ -100,7 +109,7 @@ def joint_loss(model: JointModel, batch: dict[str, torch.Tensor], sigma: float, 
     enc_d = Encoding(enc.global_.detach(), enc.agent.detach(), enc.valid)
     occ_logits = functional_call(model.occ, occ_params, (robot, steps_k, enc_d))
     u = safety_cost(robot, others_hat, radius, batch["valid"], rr, None, cost, occ_logits, robot_static)
-    ok = robot_valid.float() * signal
+    ok = robot_valid.float() * signal * batch["loss_mask"][:, 0].any(-1).float()
     l_safe = (u * ok).sum() / ok.sum().clamp(min=1)
 
     g = batch["ego"][:, 5:7]
