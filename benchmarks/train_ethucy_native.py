@@ -24,6 +24,8 @@ import sys
 import time
 from pathlib import Path
 
+from jppd_core.errors import UserError
+from jppd_core.sim.recorded import load_recording
 from jppd_ethucy import native_regimes as nr
 from jppd_ethucy.diffusion_rows import DEFAULT_CHECKPOINT_DIR
 from jppd_ethucy.loader import ANNOTATION_PERIOD_S, split_files
@@ -32,9 +34,6 @@ from jppd_ethucy.social_lstm import data_fingerprint
 from jppd_joint.checkpoint import load_checkpoint
 from jppd_joint.planner import resolve_checkpoint
 from jppd_joint.training.dataset import build_windows
-
-from jppd_core.errors import UserError
-from jppd_core.sim.recorded import load_recording
 
 DEFAULT_WORK = Path("/tmp/jppd_runs/ethucy_native")
 

@@ -8,17 +8,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+
 from ethucy_scenes import write_walkers
+from jppd_core.errors import UserError
+from jppd_core.sim.recorded import RecordedStreams, load_recording
 from jppd_ethucy import native_regimes as nr
+from jppd_ethucy import regimes as rg
 from jppd_ethucy.replay_eval import planner_spec
 from jppd_joint.checkpoint import JointModel
 from jppd_joint.features import FeatureSpec
 from jppd_joint.model_config import ModelConfig
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.losses import LossWeights, joint_loss
-
-from jppd_core.errors import UserError
-from jppd_core.sim.recorded import RecordedStreams, load_recording
 
 SPEC = FeatureSpec(n_max=4, history=8, horizon=8, dt=0.1)
 SMALL = dict(d_model=32, blocks=2, heads=2, occ_hidden=32, n_max=4, horizon=8)
@@ -100,7 +101,7 @@ def _straight(speed: float, n: int = 64, seed: int = 1) -> tuple[torch.Tensor, d
 
 
 def test_mmd_term_is_taken_at_the_annotation_rate_and_sees_a_speed_gap() -> None:
-    p = nr.NativeParams(mmd_statistics=("speed",), mmd_samples=128)
+    p = rg.RegimeParams(mmd_statistics=("speed",), mmd_samples=128)
     real = {"speed": 1.0 + 0.1 * torch.randn(400, generator=torch.Generator().manual_seed(0))}
     rho = torch.ones(64)
     same, batch = _straight(1.0)

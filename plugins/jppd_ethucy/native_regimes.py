@@ -36,32 +36,25 @@ import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import torch
-from jppd_joint.checkpoint import (
-    JointModel,
-    load_checkpoint,
-    save_checkpoint,
-    sha256_of,
-)
+from pydantic import BaseModel, ConfigDict, Field
+
+from jppd_core.errors import UserError
+from jppd_core.sim.recorded import RecordedStreams, Recording
+from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint, sha256_of
 from jppd_joint.features import CLASS_CODES, FeatureSpec
 from jppd_joint.planner import resolve_checkpoint
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.dataset import FIELDS, episode_windows
 from jppd_joint.training.loop import _lr
 from jppd_joint.training.losses import LossWeights, joint_loss
-from pydantic import BaseModel, ConfigDict, Field
-
-from jppd_core.errors import UserError
-from jppd_core.sim.recorded import RecordedStreams, Recording
 
 from . import diffusion_rows as dr
-from .mmd import STATISTICS, subsample, trajectory_statistics
-from .regimes import REGIMES, predicted_statistics, statistics_mmd2
-from .social_lstm import data_fingerprint, group_ids
-from .windows import make_windows
+from .regimes import REGIMES, RegimeParams, predicted_statistics, real_statistics, statistics_mmd2
+from .social_lstm import data_fingerprint
 
 NATIVE_ROBOT = {"radius": 0.2, "max_speed": 1.0, "holonomic": True}  # scenarios/ethucy_replay.yaml's robot
 PERSON_RADIUS = 0.25  # [m] every recorded person (as in the replay scenario)
@@ -84,12 +77,7 @@ class NativeParams(BaseModel):
     warmup: int = Field(100, ge=0)
     weight_decay: float = Field(1e-4, ge=0)
     real_share: float = Field(0.5, gt=0, lt=1)  # finetune: real windows per batch
-    mmd_lambda: float = Field(0.2, ge=0)
-    mmd_rho_min: float = Field(0.5, ge=0, lt=1)
-    mmd_samples: int = Field(512, ge=2)
-    mmd_scales: tuple[float, ...] = (0.5, 1.0, 2.0)
-    mmd_statistics: tuple[Literal["speed", "accel", "curvature", "pairwise"], ...] = STATISTICS
-    real_pool: int = Field(20000, ge=2)
+    mmd: RegimeParams = RegimeParams()  # the MMD settings of the protocol's regime (its robot_mask_rate unused)
     seed: int = 0
     threads: int = Field(1, ge=1)
 
@@ -156,20 +144,12 @@ def real_windows(recordings: Sequence[Recording], spec: FeatureSpec, stride: int
     return out
 
 
-def real_statistics(train: Sequence[Recording], pool: int, seed: int) -> dict[str, torch.Tensor]:
-    """Statistics of 5-frame windows (current + 4 annotations, 1.6 s) of the training tracks, float32."""
-    w = make_windows(list(train), 1, ANNOTATION_STEPS)
-    if w.observed.count == 0:
-        raise UserError("mmd: the training scenes have no complete window")
-    traj = np.concatenate([w.observed.history[:, -1:], w.future], axis=1)
-    stats = trajectory_statistics(torch.from_numpy(traj), w.observed.dt, groups=group_ids(w.observed))
-    rng = np.random.default_rng(seed)
-    return {k: subsample(v, pool, rng).float() for k, v in stats.items()}
-
-
 def mmd_term(y0_hat: torch.Tensor, rho: torch.Tensor, batch: dict[str, torch.Tensor], sigma: float, dt: float,
-             real: dict[str, torch.Tensor], p: NativeParams, rng: np.random.Generator) -> dict[str, torch.Tensor] | None:
-    """MMD^2 of the participant rows' statistics at the annotation rate (None: no sample with rho high enough)."""
+             real: dict[str, torch.Tensor], p: RegimeParams, rng: np.random.Generator) -> dict[str, torch.Tensor] | None:
+    """MMD^2 of the participant rows' statistics at the annotation rate (None: no sample with rho high enough).
+
+    ``real``: ``regimes.real_statistics(train, future=ANNOTATION_STEPS)`` (5-frame windows, 1.6 s).
+    """
     sel = rho >= p.mmd_rho_min
     if int(sel.sum()) == 0:
         return None
@@ -238,10 +218,10 @@ def train_native(regime: str, base: JointModel, synthetic: dict[str, np.ndarray]
             group["lr"] = _lr(step, p)
         extras: dict[str, torch.Tensor] = {}
         loss, parts = joint_loss(net, batch, sigma, weights, cost, gen, extras)
-        if real_stats is not None and p.mmd_lambda > 0:
-            m = mmd_term(extras["y0_hat"], extras["rho"], batch, sigma, net.cfg.dt, real_stats, p, mmd_rng)
+        if real_stats is not None and p.mmd.mmd_lambda > 0:
+            m = mmd_term(extras["y0_hat"], extras["rho"], batch, sigma, net.cfg.dt, real_stats, p.mmd, mmd_rng)
             if m is not None:
-                loss = loss + p.mmd_lambda * m["total"]
+                loss = loss + p.mmd.mmd_lambda * m["total"]
                 parts["mmd"] = float(m["total"].detach())
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -303,7 +283,7 @@ def train_and_save(regime: str, train: Sequence[Recording], synthetic: dict[str,
         real = real_windows(train, spec)
         meta["real_windows"] = len(real["ego"])
     else:
-        stats = real_statistics(train, p.real_pool, p.seed)
+        stats = real_statistics(train, p.mmd.real_pool, p.seed, future=ANNOTATION_STEPS)
         meta["real_statistic_values"] = {k: int(v.shape[0]) for k, v in stats.items()}
     net, log = train_native(regime, base, synthetic, p, real=real, real_stats=stats, **kwargs)
     last = log[-100:]
@@ -314,5 +294,5 @@ def train_and_save(regime: str, train: Sequence[Recording], synthetic: dict[str,
     return path, net
 
 
-__all__ = ["NATIVE_ROBOT", "NativeParams", "checkpoint_path", "mmd_term", "planner_checkpoint", "real_statistics",
+__all__ = ["NATIVE_ROBOT", "NativeParams", "checkpoint_path", "mmd_term", "planner_checkpoint",
            "real_windows", "resample", "train_and_save", "train_native"]

@@ -169,12 +169,13 @@ def real_fields(windows: Windows, cfg: Any) -> tuple[dict[str, np.ndarray], np.n
     return f, np.zeros(len(f["ego"]), bool)
 
 
-def real_statistics(train: Sequence[Recording], pool: int = 20000, seed: int = 0) -> dict[str, torch.Tensor]:
-    """The four statistics of the training recordings' tracks (last observed + 12 future steps), float32.
+def real_statistics(train: Sequence[Recording], pool: int = 20000, seed: int = 0,
+                    future: int = PRED_STEPS) -> dict[str, torch.Tensor]:
+    """The four statistics of the training recordings' tracks (last observed + ``future`` steps), float32.
 
     Only ``train`` is read (the caller passes the split's training scenes, never its test scenes).
     """
-    w = make_windows(list(train), OBS_STEPS, PRED_STEPS)
+    w = make_windows(list(train), OBS_STEPS if future == PRED_STEPS else 1, future)
     if w.observed.count == 0:
         raise UserError("mmd: the training scenes have no complete window")
     traj = np.concatenate([w.observed.history[:, -1:], w.future], axis=1)  # (W, K + 1, 2)

@@ -20,12 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from jppd_core.stats import (
-    mcnemar_exact,
-    newcombe_paired_interval,
-    paired_table,
-    wilson_interval,
-)
+from jppd_core.stats import mcnemar_exact, newcombe_paired_interval, paired_table, wilson_interval
 
 Key = tuple[str, float]
 
