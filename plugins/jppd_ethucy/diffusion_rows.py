@@ -76,9 +76,9 @@ from jppd_joint.features import AGENT_FEATURES, CLASS_CODES, EGO_FEATURES, SDF_C
 from jppd_joint.model import Encoding
 from jppd_joint.model_config import ModelConfig
 from jppd_joint.training.dataset import sigma_data
-from jppd_joint.training.loop import _lr
 
 from .social_lstm import data_fingerprint, group_ids
+from .adamw_loop import run_adamw
 from .sidecar import read_verified
 from .windows import OBS_STEPS, PRED_STEPS, ObservedWindows, Windows, backward_velocity, make_windows
 
@@ -323,38 +323,16 @@ def train_diffusion(windows: Windows, model: str, params: DiffusionRowParams | N
     sigma = float(state["sigma"]) if state else sigma_data(data)
     torch.manual_seed(p.seed)
     net = JointModel(model_config(model, p, sigma))
-    opt = torch.optim.AdamW(net.parameters(), lr=p.lr, weight_decay=p.weight_decay)
-    gen = torch.Generator().manual_seed(p.seed * 1000)
-    rng = np.random.default_rng(p.seed * 1000)
-    losses: list[float] = []
-    step = 0
-    if state:
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        gen.set_state(state["gen"])
-        rng.bit_generator.state = json.loads(state["np_rng"])
-        losses = [float(x) for x in json.loads(state["losses"])]
-        step = int(state["step"])
     n = len(data["ego"])
-    net.train()
-    while step < p.steps:
-        idx = rng.integers(0, n, p.batch)
-        for group in opt.param_groups:
-            group["lr"] = _lr(step, p)  # the native schedule reads lr, warmup and steps only
-        loss = flow_matching_loss(net, tensors(data, idx), sigma, gen)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
-        opt.step()
-        losses.append(float(loss.detach()))
-        step += 1
-        if progress is not None and step % log_every == 0:
-            progress(step, float(np.mean(losses[-log_every:])))
-        if save_state is not None and (step % state_every == 0 or step == p.steps):
-            save_state({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "sigma": sigma,
-                        "gen": gen.get_state(), "np_rng": json.dumps(rng.bit_generator.state),
-                        "losses": json.dumps(losses)})
-    return net.eval(), losses
+
+    def batch_loss(rng: np.random.Generator, gen: torch.Generator, _mmd_rng: np.random.Generator):
+        loss = flow_matching_loss(net, tensors(data, rng.integers(0, n, p.batch)), sigma, gen)
+        return loss, {"flow": float(loss.detach())}
+
+    shown = None if progress is None else (lambda step, means: progress(step, means["flow"]))
+    log = run_adamw(net, p, batch_loss, p.seed, state=state, extra_state={"sigma": sigma}, progress=shown,
+                    log_every=log_every, save_state=save_state, state_every=state_every)
+    return net, [r["flow"] for r in log]
 
 
 # --- prediction ------------------------------------------------------------------------------------

@@ -32,7 +32,6 @@ robot at the origin of the canonical frame, ``jppd_joint.features``), not the pr
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -49,10 +48,10 @@ from jppd_joint.features import CLASS_CODES, FeatureSpec
 from jppd_joint.planner import resolve_checkpoint
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.dataset import FIELDS, episode_windows
-from jppd_joint.training.loop import _lr
 from jppd_joint.training.losses import LossWeights, joint_loss
 
 from . import diffusion_rows as dr
+from .adamw_loop import run_adamw
 from .regimes import REGIMES, RegimeParams, predicted_statistics, real_statistics, statistics_mmd2
 from .social_lstm import data_fingerprint
 
@@ -191,31 +190,14 @@ def train_native(regime: str, base: JointModel, synthetic: dict[str, np.ndarray]
     sigma = base.cfg.sigma_data
     net = JointModel(base.cfg)
     net.load_state_dict(base.state_dict())
-    opt = torch.optim.AdamW(net.parameters(), lr=p.lr, weight_decay=p.weight_decay)
-    gen = torch.Generator().manual_seed(p.seed * 1000)
-    rng = np.random.default_rng(p.seed * 1000)
-    mmd_rng = np.random.default_rng(p.seed * 1000 + 1)
-    log: list[dict[str, float]] = []
-    step = 0
-    state = resume() if resume is not None else None
-    if state:
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        gen.set_state(state["gen"])
-        rng.bit_generator.state = json.loads(state["np_rng"])
-        mmd_rng.bit_generator.state = json.loads(state["mmd_rng"])
-        log = json.loads(state["log"])
-        step = int(state["step"])
     weights, cost = LossWeights(), CostWeights()
     n_syn = len(synthetic["ego"])
     n_real = max(1, round(p.batch * p.real_share)) if real is not None else 0
-    net.train()
-    while step < p.steps:
+
+    def batch_loss(rng: np.random.Generator, gen: torch.Generator, mmd_rng: np.random.Generator):
         batch = _tensors(synthetic, rng.integers(0, n_syn, p.batch - n_real))
         if real is not None:
             batch = _cat(batch, _tensors(real, rng.integers(0, len(real["ego"]), n_real)))
-        for group in opt.param_groups:
-            group["lr"] = _lr(step, p)
         extras: dict[str, torch.Tensor] = {}
         loss, parts = joint_loss(net, batch, sigma, weights, cost, gen, extras)
         if real_stats is not None and p.mmd.mmd_lambda > 0:
@@ -223,20 +205,12 @@ def train_native(regime: str, base: JointModel, synthetic: dict[str, np.ndarray]
             if m is not None:
                 loss = loss + p.mmd.mmd_lambda * m["total"]
                 parts["mmd"] = float(m["total"].detach())
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
-        opt.step()
-        log.append({**parts, "total": float(loss.detach())})
-        step += 1
-        if progress is not None and step % log_every == 0:
-            recent = log[-log_every:]
-            progress(step, {k: float(np.nanmean([r.get(k, np.nan) for r in recent])) for k in recent[-1]})
-        if save_state is not None and (step % state_every == 0 or step == p.steps):
-                save_state({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "gen": gen.get_state(),
-                        "np_rng": json.dumps(rng.bit_generator.state),
-                        "mmd_rng": json.dumps(mmd_rng.bit_generator.state), "log": json.dumps(log)})
-    return net.eval(), log
+        return loss, parts
+
+    state = resume() if resume is not None else None
+    log = run_adamw(net, p, batch_loss, p.seed, state=state, progress=progress, log_every=log_every,
+                    save_state=save_state, state_every=state_every)
+    return net, log
 
 
 # --- checkpoints -----------------------------------------------------------------------------------

@@ -62,7 +62,6 @@ sha256 of the zero-shot checkpoint a correction started from. The protocol's nam
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -77,9 +76,9 @@ from jppd_core.sim.recorded import Recording
 from jppd_joint import flow
 from jppd_joint.checkpoint import JointModel, sha256_of
 from jppd_joint.training.dataset import sigma_data
-from jppd_joint.training.loop import _lr
 
 from . import diffusion_rows as dr
+from .adamw_loop import run_adamw
 from .mmd import STATISTICS, mmd2, subsample, trajectory_statistics
 from .social_lstm import data_fingerprint, group_ids
 from .synthetic import SyntheticSet, robot_condition
@@ -313,43 +312,17 @@ def train_regime(model: str, regime: str, fields: dict[str, np.ndarray], robot_o
     net = JointModel(dr.model_config(model, params, sigma))
     if init is not None:
         net.load_state_dict(init.state_dict())
-    opt = torch.optim.AdamW(net.parameters(), lr=params.lr, weight_decay=params.weight_decay)
-    gen = torch.Generator().manual_seed(params.seed * 1000)
-    rng = np.random.default_rng(params.seed * 1000)
-    mmd_rng = np.random.default_rng(params.seed * 1000 + 1)
-    log: list[dict[str, float]] = []
-    step = 0
-    if state:
-        net.load_state_dict(state["model"])
-        opt.load_state_dict(state["opt"])
-        gen.set_state(state["gen"])
-        rng.bit_generator.state = json.loads(state["np_rng"])
-        mmd_rng.bit_generator.state = json.loads(state["mmd_rng"])
-        log = json.loads(state["log"])
-        step = int(state["step"])
     n = len(fields["ego"])
     ok = torch.from_numpy(robot_ok)
-    net.train()
-    while step < params.steps:
+
+    def batch_loss(rng: np.random.Generator, gen: torch.Generator, mmd_rng: np.random.Generator):
         idx = rng.integers(0, n, params.batch)
-        for group in opt.param_groups:
-            group["lr"] = _lr(step, params)  # the native schedule reads lr, warmup and steps only
-        loss, parts = regime_loss(net, dr.tensors(fields, idx), ok[torch.from_numpy(idx)], sigma, gen,
-                                  rp.robot_mask_rate, real_stats, rp, mmd_rng)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
-        opt.step()
-        log.append({**parts, "total": float(loss.detach())})
-        step += 1
-        if progress is not None and step % log_every == 0:
-            recent = log[-log_every:]
-            progress(step, {k: float(np.nanmean([r.get(k, np.nan) for r in recent])) for k in recent[-1]})
-        if save_state is not None and (step % state_every == 0 or step == params.steps):
-            save_state({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "sigma": sigma,
-                        "gen": gen.get_state(), "np_rng": json.dumps(rng.bit_generator.state),
-                        "mmd_rng": json.dumps(mmd_rng.bit_generator.state), "log": json.dumps(log)})
-    return net.eval(), log
+        return regime_loss(net, dr.tensors(fields, idx), ok[torch.from_numpy(idx)], sigma, gen, rp.robot_mask_rate,
+                           real_stats, rp, mmd_rng)
+
+    log = run_adamw(net, params, batch_loss, params.seed, state=state, extra_state={"sigma": sigma},
+                    progress=progress, log_every=log_every, save_state=save_state, state_every=state_every)
+    return net, log
 
 
 # --- checkpoints ---------------------------------------------------------------------------------
