@@ -70,6 +70,8 @@ def run_one(sc: config.Scenario, registry: Registry, planner: str | config.Compo
         "people": int(h.participants.active.any(axis=0).sum()),  # ever present during the episode
         "people_max": int(h.participants.active.sum(axis=1).max()),  # present at once
         "start_occupied": occupied,
+        # tracks beyond the network's N_max slots, summed over the cycles (JPPD planners; None for others)
+        "dropped_agents": getattr(stack.planner, "counts", {}).get("dropped_agents"),
     }
 
 
