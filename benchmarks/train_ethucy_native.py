@@ -29,7 +29,7 @@ from jppd_core.sim.recorded import load_recording
 from jppd_ethucy import native_regimes as nr
 from jppd_ethucy.diffusion_rows import DEFAULT_CHECKPOINT_DIR
 from jppd_ethucy.loader import ANNOTATION_PERIOD_S, split_files
-from jppd_ethucy.run_state import RunState
+from jppd_ethucy.run_state import RunState, progress_printer
 from jppd_ethucy.social_lstm import data_fingerprint
 from jppd_joint.checkpoint import load_checkpoint
 from jppd_joint.planner import resolve_checkpoint
@@ -77,14 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"jppd@{args.regime} (native), split {args.scene}: test {[f.stem for f in test_files]} (not read), "
           f"training {[r.name for r in train]}, {p.steps} steps, {p.threads} thread(s)", flush=True)
     t0 = time.perf_counter()
-    last = [t0, 0]
-
-    def progress(step: int, parts: dict[str, float]) -> None:
-        now = time.perf_counter()
-        rate = (step - last[1]) / max(now - last[0], 1e-9)
-        last[:] = [now, step]
-        shown = "  ".join(f"{k} {v:.4f}" for k, v in parts.items() if k in ("main", "occ", "mmd", "total"))
-        print(f"step {step}/{p.steps}  {shown}  {rate:.2f} steps/s  {now - t0:.0f} s", flush=True)
+    progress = progress_printer(p.steps, ("main", "occ", "mmd", "total"))
 
     try:
         path, _ = nr.train_and_save(args.regime, train, synthetic, tag, args.out, p, progress=progress,

@@ -30,7 +30,7 @@ from pathlib import Path
 from jppd_ethucy import regimes as rg
 from jppd_ethucy.diffusion_rows import DEFAULT_CHECKPOINT_DIR, ROLES
 from jppd_ethucy.loader import ANNOTATION_PERIOD_S, split_files
-from jppd_ethucy.run_state import RunState
+from jppd_ethucy.run_state import RunState, progress_printer
 from jppd_ethucy.social_lstm import data_fingerprint
 from jppd_ethucy.synthetic import load_synthetic
 
@@ -95,14 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.scene}: test {test_names} (not read), training {[r.name for r in train]}"
     print(f"{args.model}@{args.regime}, split {split}, {params.steps} steps, {params.threads} thread(s)", flush=True)
     t0 = time.perf_counter()
-    last = [t0, 0]
-
-    def progress(step: int, parts: dict[str, float]) -> None:
-        now = time.perf_counter()
-        rate = (step - last[1]) / max(now - last[0], 1e-9)
-        last[:] = [now, step]
-        shown = "  ".join(f"{k} {v:.4f}" for k, v in parts.items() if k in ("flow", "mmd", "total"))
-        print(f"step {step}/{params.steps}  {shown}  {rate:.2f} steps/s  {now - t0:.0f} s", flush=True)
+    progress = progress_printer(params.steps, ("flow", "mmd", "total"))
 
     try:
         path, _ = rg.train_and_save_regime(args.model, args.regime, args.out, synthetic=syn, train=train,

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -44,3 +46,18 @@ class RunState:
         torch.save(state, tmp)
         os.replace(tmp, self.path)
         self.key_path.write_text(json.dumps(self.key) + "\n")
+
+
+def progress_printer(total: int, keys: Sequence[str]) -> Callable[[int, dict[str, float]], None]:
+    """A ``progress(step, means)`` that prints the step, the named loss parts, steps/s and elapsed s."""
+    t0 = time.perf_counter()
+    last = [t0, 0]
+
+    def progress(step: int, parts: dict[str, float]) -> None:
+        now = time.perf_counter()
+        rate = (step - last[1]) / max(now - last[0], 1e-9)
+        last[:] = [now, step]
+        shown = "  ".join(f"{k} {v:.4f}" for k, v in parts.items() if k in keys)
+        print(f"step {step}/{total}  {shown}  {rate:.2f} steps/s  {now - t0:.0f} s", flush=True)
+
+    return progress
