@@ -164,3 +164,14 @@ def test_replay_table_pairs_episodes_and_drops_occupied_starts(tmp_path: Path) -
     assert cells[1] == "2" and cells[2].startswith("1/2") and cells[3] == "1 (1 / 0)"
     assert cells[9] == "n/a"  # no twin: induced deviation is not zero, it is not available
     assert cells[10].startswith("+0 pp")  # one win and one loss against the reference
+
+
+def test_replay_sweep_with_a_missing_scene_file_exits_2_without_writing(tmp_path: Path, capsys) -> None:
+    from jppd_ethucy.replay_eval import main
+
+    out = tmp_path / "rows.jsonl"
+    rc = main(["--data", str(tmp_path), "--scenes", "students003", "--start-times", "20", "--planners", "orca",
+               "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "students003.txt" in err and "Traceback" not in err
+    assert not out.exists()

@@ -90,13 +90,17 @@ def main(argv: list[str] | None = None) -> int:
         for line in args.out.read_text().splitlines():
             r = json.loads(line)
             done.add((r.get("scene"), r["start_time"], r["planner"]))
-    default_scene = load_scenario(args.scenario, [f"participants.recorded.data_dir={args.data}"]).participants.recorded.scene
-    scenes = args.scenes.split(",") if args.scenes else [default_scene]
     try:
-        specs = {(s, n): planner_spec(n, args.data, s) for s in scenes for n in args.planners.split(",")}
-    except UserError as exc:
+        return _sweep(args, registry, done)
+    except UserError as exc:  # a bad scenario, data directory or checkpoint: one line each, exit 2
         print("\n".join(exc.lines), file=sys.stderr)
         return 2
+
+
+def _sweep(args: argparse.Namespace, registry: Registry, done: set) -> int:
+    default_scene = load_scenario(args.scenario, [f"participants.recorded.data_dir={args.data}"]).participants.recorded.scene
+    scenes = args.scenes.split(",") if args.scenes else [default_scene]
+    specs = {(s, n): planner_spec(n, args.data, s) for s in scenes for n in args.planners.split(",")}
     for scene in scenes:
         for t0 in [float(x) for x in args.start_times.split(",")]:
             sc = load_scenario(args.scenario, [f"participants.recorded.start_time={t0}",
