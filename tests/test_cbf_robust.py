@@ -256,6 +256,47 @@ def test_an_unexplained_point_may_already_be_walking_at_the_robot() -> None:
     assert all(a > b for a, b in zip(allowed, allowed[1:])), allowed
 
 
+def test_scan_closing_speed_is_the_nearest_previous_points_approach() -> None:
+    """An object's returns 0.16 m nearer the robot than a scan 0.1 s earlier close at 1.6 m/s;
+    returns that moved away or sideways close at 0; with no previous scan nothing is estimated."""
+    before = np.array([[1.36, 0.0], [1.36, 0.1], [0.0, 1.0]])
+    now = np.array([[1.2, 0.0], [1.2, 0.1], [0.0, 1.1], [0.1, 1.0]])  # the third moved away, the fourth sideways
+    c = bar.scan_closing_speeds(np.zeros(2), now, before, 0.1)
+    assert c[0] == pytest.approx(1.6) and c[1] == pytest.approx(1.6 * 1.2 / np.hypot(1.2, 0.1), rel=1e-9)
+    assert c[2] == 0.0 and c[3] == pytest.approx(0.0, abs=1e-9)
+    assert not bar.scan_closing_speeds(np.zeros(2), now, np.zeros((0, 2)), 0.1).any()
+    ob = bar.pick_scan(now[:1], np.array([1.0]), 8, 1.5, 0.3, 1.0, c[:1])
+    assert ob.unknown_speed[0] == pytest.approx(1.6)  # faster than the floor: the estimate counts
+    slow = bar.pick_scan(now[:1], np.array([1.0]), 8, 1.5, 0.3, 1.0, np.array([0.4]))
+    assert slow.unknown_speed[0] == 1.0  # slower: the floor holds
+
+
+def _scan_request(stamp: float, distance: float):
+    from jppd_core.types import LidarScan
+
+    scene = scenes.Scene(LIMITS, DT, np.array([0.5, 0.0]), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0),
+                         np.zeros((0, 2, 2)), np.zeros((0, 3)), Command(0.5, 0.0, 0.0), 1.5, 0.05, 0.15)
+    req = scene.request()
+    angles = np.linspace(-0.2, 0.2, 5)
+    scan = LidarScan(stamp, angles, np.full(5, distance) / np.cos(angles), 0.03, 12.0)
+    obs = dataclasses.replace(req.observation, scan=scan, stamp=stamp)
+    return dataclasses.replace(req, observation=obs)
+
+
+def test_scan_velocity_brakes_harder_for_an_untracked_fast_walker() -> None:
+    """An untracked object 1.36 m then 1.20 m ahead (1.6 m/s toward the robot): with
+    ``scan_velocity`` the second cycle allows a smaller forward speed than the constant
+    ``scan_speed`` floor does; on the first cycle (no previous scan) the two agree."""
+    out = {}
+    for on in (False, True):
+        f = CbfQpFilter(make_context("holonomic", limits=LIMITS, control_period=DT), {"scan_velocity": on})
+        f.reset(0)
+        out[on] = (f.filter(_scan_request(0.0, 1.36)), f.filter(_scan_request(0.1, 1.20)))
+    assert out[True][0].command.vx == pytest.approx(out[False][0].command.vx, abs=1e-12)
+    assert out[False][1].status == "pass" and out[True][1].status == "corrected"  # 0.5 m/s is fine at 1 m/s, not 1.6
+    assert out[True][1].command.vx < out[False][1].command.vx - 0.03
+
+
 OVERTAKER = (np.array([[0.15, -0.6]]), np.array([[-1.5, 0.3]]))  # position [m], velocity [m/s], planning frame
 
 

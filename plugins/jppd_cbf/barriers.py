@@ -172,6 +172,65 @@ def _surface_distance(points: np.ndarray, segments: np.ndarray, discs: np.ndarra
     return best
 
 
+def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: np.ndarray,
+                        track_positions: np.ndarray, track_radii: np.ndarray, r_ref: float, max_range: float,
+                        explained: float) -> tuple[np.ndarray, np.ndarray]:
+    """(points (U, 2) [m], gaps (U,) [m]): the LiDAR returns (P, 2) within ``max_range`` (gap to the
+    robot's barrier radius) that neither a static surface nor a tracked participant's disc explains
+    (none of them within ``explained`` [m])."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    gaps = np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) - r_ref  # hypot: far less overhead than norm
+    near = np.isfinite(gaps) & (gaps <= max_range)
+    pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
+    keep = ~(_surface_distance(pts, segments, discs) <= explained)
+    if len(track_radii) and len(pts):
+        d = pts[:, None] - track_positions[None]
+        to_tracks = np.hypot(d[..., 0], d[..., 1]) - track_radii[None]
+        keep &= ~np.any(to_tracks <= explained, axis=1)
+    return pts[keep], gaps[keep]
+
+
+def scan_closing_speeds(p: np.ndarray, points: np.ndarray, previous: np.ndarray, dt: float) -> np.ndarray:
+    """(U,) [m/s] closing speed toward ``p`` of each unexplained return, from the previous scan's.
+
+    Each point's displacement from its nearest previous unexplained return (both in the current
+    frame), over ``dt`` [s], along the direction to ``p``; 0 where it moves away or there is no
+    previous point. The nearest neighbour underestimates a displacement (it may pair two different
+    surface samples), so the estimate can only be trusted to raise a bound, never to lower one.
+    """
+    if len(points) == 0 or len(previous) == 0 or not dt > 0:
+        return np.zeros(len(points))
+    d = points[:, None] - previous[None]
+    nearest = np.argmin(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1)
+    step = points - previous[nearest]
+    to_p = p - points
+    norm = np.maximum(np.hypot(to_p[:, 0], to_p[:, 1]), 1e-9)
+    return np.maximum((step * to_p).sum(axis=1) / norm / dt, 0.0)
+
+
+def pick_scan(pts: np.ndarray, gaps: np.ndarray, cap: int, accel: float, separation: float, speed: float = 0.0,
+              closing: np.ndarray | None = None) -> Obstacles:
+    """Unexplained returns (``unexplained_returns``) as point obstacles: nearest first, at most
+    ``cap``, each at least ``separation`` [m] from those already taken; radius 0, velocity 0 with
+    an unknown closing speed of ``speed`` [m/s] or the point's ``closing`` (U,) [m/s] estimate
+    where that is larger, and the acceleration bound ``accel`` [m/s^2], both in the
+    time-to-brake bound."""
+    if cap == 0 or len(pts) == 0:
+        return Obstacles.empty()
+    order = np.argsort(gaps, kind="stable")
+    cand = pts[order]
+    alive = np.ones(len(order), bool)
+    chosen: list[int] = []
+    while len(chosen) < cap and alive.any():  # nearest first; drop what is too close to the pick
+        k = int(np.argmax(alive))
+        chosen.append(int(order[k]))
+        alive &= np.hypot(cand[:, 0] - cand[k, 0], cand[:, 1] - cand[k, 1]) >= separation
+    n = len(chosen)
+    unknown = np.full(n, speed) if closing is None else np.maximum(speed, closing[chosen])
+    return Obstacles(pts[chosen].reshape(n, 2), np.zeros((n, 2)), np.zeros(n), tuple(f"scan:{k}" for k in range(n)),
+                     np.full(n, accel), np.zeros((n, 2, 2)), unknown)
+
+
 def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: np.ndarray,
                 track_positions: np.ndarray, track_radii: np.ndarray, r_ref: float, max_range: float, cap: int,
                 explained: float, accel: float, separation: float, speed: float = 0.0) -> Obstacles:
@@ -187,26 +246,9 @@ def select_scan(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: 
     """
     if cap == 0 or len(points) == 0:
         return Obstacles.empty()
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    gaps = np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) - r_ref  # hypot: far less overhead than norm
-    near = np.isfinite(gaps) & (gaps <= max_range)
-    pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
-    keep = ~(_surface_distance(pts, segments, discs) <= explained)
-    if len(track_radii) and len(pts):
-        d = pts[:, None] - track_positions[None]
-        to_tracks = np.hypot(d[..., 0], d[..., 1]) - track_radii[None]
-        keep &= ~np.any(to_tracks <= explained, axis=1)
-    order = np.flatnonzero(keep)[np.argsort(gaps[keep], kind="stable")]
-    cand = pts[order]
-    alive = np.ones(len(order), bool)
-    chosen: list[int] = []
-    while len(chosen) < cap and alive.any():  # nearest first; drop what is too close to the pick
-        k = int(np.argmax(alive))
-        chosen.append(int(order[k]))
-        alive &= np.hypot(cand[:, 0] - cand[k, 0], cand[:, 1] - cand[k, 1]) >= separation
-    n = len(chosen)
-    return Obstacles(pts[chosen].reshape(n, 2), np.zeros((n, 2)), np.zeros(n), tuple(f"scan:{k}" for k in range(n)),
-                     np.full(n, accel), np.zeros((n, 2, 2)), np.full(n, speed))
+    pts, gaps = unexplained_returns(p, points, segments, discs, track_positions, track_radii, r_ref, max_range,
+                                    explained)
+    return pick_scan(pts, gaps, cap, accel, separation, speed)
 
 
 def concat(*parts: Obstacles) -> Obstacles:

@@ -14,7 +14,9 @@ Each cycle, in the planning frame (robot at the origin):
    static segments / disc props (time-to-brake bound too), and for the nearest LiDAR points that
    neither a track nor the map explains (``scan_obstacles``: someone the tracker has not
    confirmed yet, or two people merged into one cluster; velocity unknown: they may already be
-   walking at the robot at ``scan_speed``, and speed up at ``scan_accel``).
+   walking at the robot at ``scan_speed``, and speed up at ``scan_accel``; with
+   ``scan_velocity`` at the closing speed estimated against the previous scan's unexplained
+   points where that is faster).
    Hard rows (``jppd_cbf.hard_set``): the inscribed
    speed 16-gon and the acceleration 16-gon around the current velocity, which always contain
    the braking command (holonomic), or speed / acceleration / yaw-rate boxes (unicycle).
@@ -76,6 +78,7 @@ from jppd_core.types import Command, FilterResult
 
 TOL = 1e-6  # SAFETY.md rule 3: slack threshold and float64 re-check tolerance [m/s]
 MAX_ABS = 1e6  # [m/s, m] larger QP data is treated as non-finite input
+MAX_SCAN_GAP = 0.3  # [s] scan_velocity: an older previous scan gives no speed estimate
 COUNTERS = ("cycles", "pass", "corrected", "released", "brake", "barrier_violations", "solver_failures",
             "forced_failures", "recheck_failures", "non_finite", "exact_fallbacks")
 
@@ -99,6 +102,7 @@ class CbfQpFilter(SafetyFilter):
                                       self.slot_weights)
         self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self.last_qp: FilterQp | None = None
+        self.previous_scan: tuple[np.ndarray, float] | None = None  # unexplained returns (world) and stamp
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any], context: ComponentContext) -> "CbfQpFilter":
@@ -109,6 +113,7 @@ class CbfQpFilter(SafetyFilter):
         self.soft_stage.reset()
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.last_qp = None
+        self.previous_scan = None
 
     # ------------------------------------------------------------------------------ cycle
     def _filter(self, request: FilterInput) -> FilterResult:
@@ -278,9 +283,12 @@ class CbfQpFilter(SafetyFilter):
         points = scan.points() if scan is not None and p.scan_obstacles else np.zeros((0, 2))
         if not np.all(np.isfinite(points)):
             return None, ()
-        unexplained = bar.select_scan(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
-                                      p.scan_range, p.scan_obstacles, p.scan_explained, p.scan_accel,
-                                      p.scan_separation, p.scan_speed)
+        if p.scan_velocity and p.scan_obstacles and scan is not None:
+            unexplained = self._moving_scan(request, ref, points, segments, discs, tracks, r_ref)
+        else:
+            unexplained = bar.select_scan(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
+                                          p.scan_range, p.scan_obstacles, p.scan_explained, p.scan_accel,
+                                          p.scan_separation, p.scan_speed)
         rows = bar.barrier_rows(ref, J, bar.concat(people, static, unexplained), r_ref, p.margin, p.alpha, dt,
                                 p.brake_decel_fraction * limits.max_accel, p.velocity_sigmas, p.robust_cbf,
                                 p.contact_horizon, p.credit_opening)
@@ -296,6 +304,28 @@ class CbfQpFilter(SafetyFilter):
                 and not np.any(np.isnan(qp.lower))):
             return None, ()
         return qp, rows.labels
+
+    def _moving_scan(self, request: FilterInput, ref: np.ndarray, points: np.ndarray, segments: np.ndarray,
+                     discs: np.ndarray, tracks: Any, r_ref: float) -> bar.Obstacles:
+        """The unexplained returns with closing speeds estimated against the previous scan's (``scan_velocity``).
+
+        Kept between cycles in the world frame; a previous scan more than ``MAX_SCAN_GAP`` old, or
+        not older than this one, gives no estimate (the constant floor ``scan_speed`` holds).
+        """
+        p = self.params
+        frame, stamp = request.observation.frame, float(request.observation.scan.stamp)
+        pts, gaps = bar.unexplained_returns(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
+                                            p.scan_range, p.scan_explained)
+        closing = None
+        if self.previous_scan is not None:
+            before, then = self.previous_scan
+            dt = stamp - then
+            if 0.0 < dt <= MAX_SCAN_GAP:
+                closing = np.minimum(bar.scan_closing_speeds(ref, pts, frame.points_to_frame(before), dt),
+                                     p.scan_speed_max)
+        if self.previous_scan is None or stamp > self.previous_scan[1]:
+            self.previous_scan = (frame.points_to_world(pts), stamp)
+        return bar.pick_scan(pts, gaps, p.scan_obstacles, p.scan_accel, p.scan_separation, p.scan_speed, closing)
 
     def _command(self, u: np.ndarray, nominal: Command) -> Command:
         if self.unicycle:
