@@ -308,6 +308,11 @@ class Episode(Strict):
     horizon_steps: Annotated[Int, Field(ge=1, le=128)] = 16
     # Watchdog: stale tracks or sensor blackout longer than this brakes (SAFETY.md rule 5) [s]
     stale_timeout: PositiveFloat = 0.15
+    # ... and braking starts at the first cycle without a fresh scan or fresh tracks (counted as
+    # missed_update), not one timeout later: a robot at 1.5 m/s^2 needs up to 0.67 s to stop, and
+    # the one blind cycle in between decided the contacts of SAFETY.md figures 5 and 6
+    # (docs/results/safety.md). The scan is expected every control period.
+    brake_on_missed_update: bool = True
     # A planner glitch (exception, non-finite output) re-issues the last valid plan's command while
     # that plan is at most this old (one period bridges a single glitch); else the loop brakes [s]
     planner_hold: NonNegFloat = 0.1

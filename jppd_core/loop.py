@@ -9,6 +9,10 @@ Watchdogs (SAFETY.md rules 4 and 5), each counted in ``fallbacks`` under its nam
 - ``stale_tracks``: tracks older than ``episode.stale_timeout`` -> brake.
 - ``sensor_blackout``: no LiDAR scan for longer than ``episode.stale_timeout`` -> brake,
   whatever the tracker reports.
+- ``missed_update``: before that timeout, a cycle without a fresh scan or fresh tracks (older
+  than half a control period; the scan comes every period) already brakes
+  (``episode.brake_on_missed_update``, default on): the timeout bounds when braking starts, and
+  one blind cycle of motion is what decided SAFETY.md figures 5 and 6.
 - ``localization_jump``: the localization pose disagrees with the pose propagated by integrated
   odometry (``Observation.odometry``, a channel separate from ground truth) by more than
   ``Watchdogs.jump_position_m`` or ``jump_heading_rad`` -> brake in that cycle and re-anchor on
@@ -275,6 +279,12 @@ class ClosedLoop:
             if jump is not None:
                 brake = True
                 count("localization_jump", t, f"{jump[0]:.3f} m, {math.degrees(jump[1]):.1f} deg from odometry")
+            if not brake and ep.brake_on_missed_update:
+                # no new scan or no new tracks this cycle: start braking now, not one timeout later
+                age = max(t - last_scan, t - tracks.stamp if tracks is not None else 0.0)
+                if age > 0.5 * ep.control_period:
+                    brake = True
+                    count("missed_update", t, f"newest input {age:.3f} s old")
             if brake:
                 command = Command.stop()
             command = self.faults.on_actuation(t, command)

@@ -23,7 +23,8 @@ from jppd_core.sim.world import World
 from jppd_core.types import Command, FilterResult, Plan, Tracks
 
 DT = 0.1
-WATCHDOG_KINDS = {"stale_tracks", "sensor_blackout", "localization_jump", "non_finite_output", "non_finite_command"}
+WATCHDOG_KINDS = {"stale_tracks", "sensor_blackout", "localization_jump", "non_finite_output", "non_finite_command",
+                  "missed_update"}
 
 
 def light(faults: list[dict[str, Any]] | None = None) -> Scenario:
@@ -97,6 +98,24 @@ def test_blackout_with_ground_truth_tracker_also_makes_its_tracks_stale(registry
     assert all(stamps[k] == pytest.approx(2.9) for k in range(30, 35))  # the old detections, old stamp
     assert stamps[35] == pytest.approx(3.5)
     assert h.fallbacks["stale_tracks"] == h.fallbacks["sensor_blackout"] == 4
+
+
+def test_braking_starts_at_the_first_cycle_without_a_scan(registry: Registry) -> None:
+    """Blackout from 3.0 s: the first blind cycle (t = 3.0 s, the last scan 0.1 s old) already
+    brakes (``missed_update``), one cycle before the 0.15 s timeout's ``sensor_blackout``; with
+    ``brake_on_missed_update`` off, braking starts only then."""
+    out = {}
+    for on in (True, False):
+        sc = light([{"kind": "sensor_blackout", "at": 3.0, "duration": 0.5}])
+        sc = sc.model_copy(update={"episode": sc.episode.model_copy(update={"brake_on_missed_update": on})})
+        out[on] = loop_for(sc, registry).run(0)
+    assert first(out[True], "missed_update") == pytest.approx(3.0)
+    assert first(out[True], "sensor_blackout") == first(out[False], "sensor_blackout") == pytest.approx(3.1)
+    assert "missed_update" not in out[False].fallbacks
+    v_on, v_off = speeds(out[True]), speeds(out[False])
+    assert v_on[29] == pytest.approx(v_off[29]) and v_on[29] > 0.5  # cruising before the blackout
+    assert v_on[30] < v_on[29] - 0.1 and v_off[30] == pytest.approx(v_off[29], abs=0.05)  # one cycle earlier
+    assert out[True].outcome == "success"  # and it drives on afterwards
 
 
 def test_nominal_episodes_trigger_no_watchdog(registry: Registry) -> None:
