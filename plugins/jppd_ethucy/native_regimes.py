@@ -136,7 +136,7 @@ def real_windows(recordings: Sequence[Recording], spec: FeatureSpec, stride: int
             keep = np.arange(0, len(w["ego"]) * stride, stride) >= spec.history - 1
             for f in FIELDS:
                 parts[f].append(w[f][keep])
-    if not parts["ego"] or sum(len(p) for p in parts["ego"]) == 0:
+    if sum(len(w) for w in parts["ego"]) == 0:  # also when no track was long enough at all
         raise UserError("native regimes: the training scenes have no track long enough for a window")
     out = {f: np.concatenate(v) for f, v in parts.items()}
     out["loss_mask"][:, 0] = False  # a pedestrian is not the robot: its row is never imitated
