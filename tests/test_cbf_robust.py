@@ -346,8 +346,8 @@ def test_without_credit_for_opening_the_robot_keeps_its_stopping_distance_behind
     ob = bar.Obstacles(np.array([[0.95, 0.0]]), np.array([[0.9, 0.0]]), np.array([0.25]), ("track:0",),
                        np.array([1.5]), np.zeros((1, 2, 2)))
     decel = 0.9 * LIMITS.max_accel
-    credited = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.0, 1.5, DT, decel, 2.0)
-    strict = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.0, 1.5, DT, decel, 2.0, credit_opening=False)
+    credited = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.0, 1.5, DT, decel, 2.0, credit_opening=True)
+    strict = bar.barrier_rows(np.zeros(2), np.eye(2), ob, 0.2, 0.0, 1.5, DT, decel, 2.0)
     as_if_standing = -bar.brake_bound(np.array([0.5]), np.zeros(1), np.array([1.5]), DT, decel)[0]
     assert -credited.g[0] > 1.0  # following at 1 m/s is allowed
     assert strict.g[0] == pytest.approx(as_if_standing, abs=1e-12)  # the time-to-brake bound of a standing leader

@@ -286,7 +286,7 @@ def brake_bound(gap: np.ndarray, closing: np.ndarray, accel: np.ndarray, dt: flo
 def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: float, margin: float,
                  alpha: float, dt: float = 0.0, decel: float = 0.0, velocity_sigmas: float = 0.0,
                  robust_cbf: bool = False, contact_horizon: float = 0.0,
-                 credit_opening: bool = True) -> BarrierRows:
+                 credit_opening: bool = False) -> BarrierRows:
     """Normalised barrier rows for reference point ``p`` (2,) [m] with velocity ``J u`` (J (2, 2)).
 
     Args:

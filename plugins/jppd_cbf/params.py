@@ -28,7 +28,7 @@
 | `max_reverse_speed` | 0.0 | m/s | unicycle: how fast the filter may command reversing (0: never) |
 | `release_no_approach_factor` | 100 | - | soft stage (released commands, exact solver): closing in on anyone weighs this many times more than falling short of a demanded retreat (`CbfQpFilter._release_qp`); 0: the plain soft QP (what OSQP solves) |
 | `contact_horizon` | 0.5 | s | release priority: "closing in" is judged toward where a participant will be when it reaches the robot (its tracked velocity, at most this far ahead): racing ahead of someone overtaking from behind counts as closing in (0: where it is now) |
-| `credit_opening` | true | - | time-to-brake bound: a participant walking away is credited with its opening speed (false: it may stop at once, e.g. by bumping into someone: the robot keeps its own stopping distance behind anyone it follows) |
+| `credit_opening` | false | - | time-to-brake bound: a participant walking away is credited with its opening speed (false: it may stop at once, e.g. by bumping into someone, so the robot keeps its own stopping distance behind anyone it follows; safety campaign v7) |
 | `solver` | exact | - | `exact`: the two-variable QP solved by active-set enumeration (`jppd_cbf.exact2d`, bounded work, no iterations), OSQP only where it declines or its answer fails the re-check; `osqp`: OSQP every time |
 | `max_branching` | 6 | - | exact soft stage: at most this many barriers crossing the reachable box (2^k subsets); more: OSQP |
 | `eps_abs` | 1e-3 | - | OSQP absolute tolerance of the ADMM phase; polishing then solves the active set exactly (if it fails or the re-check rejects the answer, ADMM continues at 1/100 and 1/10,000 of the tolerances, then once more from a zero warm start); every row is re-checked within 1e-6 |
@@ -75,7 +75,7 @@ class CbfQpParams(BaseModel):
     max_reverse_speed: float = Field(0.0, ge=0.0)  # [m/s]
     release_no_approach_factor: float = Field(100.0, ge=0.0, le=1e4)
     contact_horizon: float = Field(0.5, ge=0.0, le=5.0)  # [s]
-    credit_opening: bool = True
+    credit_opening: bool = False
     solver: Literal["exact", "osqp"] = "exact"
     max_branching: int = Field(6, ge=0, le=8)
     eps_abs: float = Field(1e-3, gt=0.0, le=1e-2)
