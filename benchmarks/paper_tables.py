@@ -688,6 +688,15 @@ def latency_figure(lat: dict[str, Any] | None, path: Path) -> Path | None:
 
 
 # ------------------------------------------------------------------------------------ write
+def provenance(root: Path) -> list[str]:
+    """``ROOT/PROVENANCE.md`` under its own heading: how long runs' records came to be (code
+    versions, verified carry-overs), written by whoever resumed them; nothing without the file."""
+    path = root / "PROVENANCE.md"
+    if not path.exists():
+        return []
+    return ["## Provenance of the runs", "", f"(From `{path}`.)", "", path.read_text().strip(), ""]
+
+
 def build_markdown(root: Path, out: Path, protocol: str, lat_path: str | None, pred_path: str | None,
                    commands: dict[str, str], figures: bool = True) -> str:
     """The whole markdown file (and the figures next to ``out`` when ``figures``)."""
@@ -706,6 +715,7 @@ def build_markdown(root: Path, out: Path, protocol: str, lat_path: str | None, p
              "## What the measurements say", "",
              "(Generated from the paired results; no sentence here is written by hand.)", ""]
     lines += [f"- {s}" for s in findings(shared, agg, lat)] + [""]
+    lines += provenance(root)
     lines += shared_table(shared, commands) + aggregate_table(agg, commands) + ablation_table(agg, commands)
     lines += ["## Success and collision against obstacle count", ""]
     lines += ([f"![success and collision vs obstacles]({made_rates.name})", "",

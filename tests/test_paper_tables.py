@@ -360,3 +360,13 @@ def test_nothing_run_yet_writes_labels_not_numbers(tmp_path):
     assert "Not measured yet (0 of 150 episodes per method)." in md  # 3 shared-space families x 50
     assert "The shared-space run has not been made yet" in says(md)
     assert "not run yet" in md and "%" not in says(md)
+
+
+def test_provenance_notes_of_a_run_root_are_carried_into_the_tables(tmp_path):
+    root = tmp_path / "runs"
+    root.mkdir()
+    assert "## Provenance of the runs" not in render(root, tmp_path)
+    (root / "PROVENANCE.md").write_text("Records 0-14 were made by code abc and verified identical.\n")
+    md = render(root, tmp_path)
+    section = md.split("## Provenance of the runs")[1].split("\n## ")[0]
+    assert "Records 0-14 were made by code abc and verified identical." in section
