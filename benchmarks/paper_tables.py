@@ -53,7 +53,7 @@ RUNS: dict[str, dict[str, Any]] = {
                "full_extra": ["orca+cbf_qp", "mpc_cv+cbf_qp", "jppd_uni+cbf_qp", "jppd_fixedrep+cbf_qp"]},
     "aggregate": {"suite": "scenarios/suites/aggregate_paper.yaml",
                   "methods": ["dwa", "vo", "orca", "mpc_cv", "sicnav", "blade_separate", "jppd_uni", "jppd_noguide",
-                              "jppd_fixedrep", "jppd_ddpm", "jppd"],
+                              "jppd_fixedrep", "jppd_ddpm", "jppd_ddim", "jppd"],
                   "committed": (1, 30),
                   # the full protocol sweeps all of aggregate.yaml's counts (2, 4, 8, 12, 16)
                   "suite_full": "scenarios/suites/aggregate.yaml"},
@@ -80,7 +80,7 @@ def methods_of(run: str, protocol: str) -> list[str]:
     """The methods of a run directory under a protocol."""
     return RUNS[run]["methods"] + (RUNS[run].get("full_extra", []) if protocol == "full" else [])
 TABLE_RUN = {"shared": "shared", "aggregate": "aggregate", "ablation": "aggregate"}
-ABLATION = ["blade_separate", "jppd_uni", "jppd_noguide", "jppd_fixedrep", "jppd_ddpm", "jppd"]
+ABLATION = ["blade_separate", "jppd_uni", "jppd_noguide", "jppd_fixedrep", "jppd_ddpm", "jppd_ddim", "jppd"]
 ABLATION_CLAIMS = {  # variant -> what the paper claims jppd gains over it (collisions, paired jppd minus variant)
     "jppd_uni": "bidirectional joint generation lowers collisions relative to the unidirectional model",
     "jppd_fixedrep": "DSPG guidance lowers collisions relative to a fixed repulsion",
@@ -526,10 +526,12 @@ def ablation_table(run: Run, commands: dict[str, str]) -> list[str]:
     counts = [c for _, c in _sweep_labels(run) if c != "pooled"] if run.exists else []
     out = [f"## Ablation table (aggregate run, pooled over {', '.join(counts) or 'all'} obstacle counts)", ""]
     out += _header(run, commands)
-    out += [("`jppd_ddpm` samples with a 10-step DDIM sampler (eta = 0, `steps=10`), the other planners with 10 "
-             "flow-matching steps. The selector's R term follows the guidance (plugins/jppd_joint/planner.py): "
-             "`jppd_fixedrep` and `blade_separate` (fixed repulsion) score with the repulsion potential; `jppd`, "
-             "`jppd_uni` and `jppd_ddpm` (DSPG) with the softplus clearance term plus the learned occupancy "
+    out += [("`jppd_ddpm` samples the DDPM network with the ancestral DDPM sampler over 10 strided steps "
+             "(`ddpm_eta` 1), `jppd_ddim` the same network with a 10-step DDIM sampler (`ddpm_eta` 0), the other "
+             "planners with 10 flow-matching steps: 10 network evaluations each. The selector's R term follows the "
+             "guidance (plugins/jppd_joint/planner.py): `jppd_fixedrep` and `blade_separate` (fixed repulsion) score "
+             "with the repulsion potential; `jppd`, `jppd_uni`, `jppd_ddpm` and `jppd_ddim` (DSPG) with the softplus "
+             "clearance term plus the learned occupancy "
              "(R(DSPG)); `jppd_noguide` (no guidance) with the softplus clearance term alone."), ""]
     if not run.exists:
         return out + ["Not measured yet (no episodes).", ""]

@@ -175,6 +175,38 @@ def test_ddpm_noise_and_clean_estimate_are_inverse():
 
     out = ddpm.sample(eps_model, torch.randn(8, 1, 1, 2), steps=20)
     assert (out - target).abs().max() < 1e-3
+    # so does the ancestral sampler: its fresh noise moves the path, not the end point
+    gen = torch.Generator().manual_seed(0)
+    out = ddpm.sample(eps_model, torch.randn(8, 1, 1, 2), steps=20, eta=1.0, generator=gen)
+    assert (out - target).abs().max() < 1e-3
+
+
+@pytest.mark.parametrize("eta", [0.0, 1.0])
+def test_ddim_and_the_ancestral_ddpm_sampler_draw_the_data_distribution(eta):
+    """Data N(0, s^2) per coordinate has the exact noise prediction
+    eps = sqrt(1 - ab) x / (ab s^2 + 1 - ab); both samplers then draw N(0, s^2) up to their
+    discretisation error (1 % / 1.2 % at 400 steps, 27 % / 40 % at 10), and eta = 1 draws
+    fresh noise from its generator."""
+    s2 = 0.25
+
+    def eps_model(xx, tt):
+        ab = float(ddpm.alpha_bar(torch.tensor(tt)))
+        return (1 - ab) ** 0.5 * xx / (ab * s2 + 1 - ab)
+
+    z = torch.randn(16000, 1, 1, 2, generator=torch.Generator().manual_seed(1))  # < 32k: no intra-op threads
+    out = ddpm.sample(eps_model, z, steps=400, eta=eta, generator=torch.Generator().manual_seed(2))
+    assert abs(float(out.var()) / s2 - 1.0) < 0.03 and abs(float(out.mean())) < 0.02
+    again = ddpm.sample(eps_model, z, steps=400, eta=eta, generator=torch.Generator().manual_seed(3))
+    assert torch.equal(out, again) == (eta == 0.0)
+
+
+def test_the_ddpm_ablations_differ_only_in_the_sampler():
+    from jppd_joint.plugin import VARIANTS, variant_params
+
+    ancestral = variant_params("jppd_ddpm", VARIANTS["jppd_ddpm"][0])()
+    ddim = variant_params("jppd_ddim", VARIANTS["jppd_ddim"][0])()
+    assert ancestral.ddpm_eta == 1.0 and ddim.ddpm_eta == 0.0
+    assert ancestral.model_dump(exclude={"ddpm_eta"}) == ddim.model_dump(exclude={"ddpm_eta"})
 
 
 def test_guidance_lowers_u_safe_on_a_constructed_conflict():

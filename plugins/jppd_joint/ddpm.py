@@ -1,8 +1,11 @@
 """The DDPM variant (JPPD-DDPM ablation): the same network predicts noise instead of a field.
 
 Schedule: cosine alpha-bar (Nichol and Dhariwal 2021) over ``T`` training steps; the network's
-time input is ``t / T`` in [0, 1] (t = T is noise). Sampling uses DDIM (eta = 0) over S evenly
-spaced steps, so S network evaluations as the flow sampler.
+time input is ``t / T`` in [0, 1] (t = T is noise). Sampling runs over S evenly spaced steps, so S
+network evaluations as the flow sampler: DDIM (Song et al. 2021) with ``eta`` = 0 (deterministic)
+or the DDPM ancestral sampler with ``eta`` = 1 (at each step a fresh draw of the posterior noise
+sigma_s = eta sqrt((1 - ab_next) / (1 - ab)) sqrt(1 - ab / ab_next), the DDPM posterior variance
+on the strided schedule).
 
 Guidance mapping (documented in docs/jppd.md): with x_t = sqrt(ab) x0 + sqrt(1 - ab) eps the
 clean estimate is x0_hat = (x_t - sqrt(1 - ab) eps_hat) / sqrt(ab). The guidance term
@@ -58,8 +61,11 @@ def train_time(batch: int, steps: int, generator: torch.Generator | None = None)
 
 
 def sample(eps_model: Callable[[torch.Tensor, float], torch.Tensor], z: torch.Tensor, steps: int,
-           guide: Guide | None = None) -> torch.Tensor:
-    """DDIM (eta = 0) from t = 1 to 0 in ``steps`` evaluations; guidance as in the module doc."""
+           guide: Guide | None = None, eta: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+    """From t = 1 to 0 in ``steps`` evaluations: DDIM (``eta`` 0) or DDPM ancestral (``eta`` 1).
+
+    ``generator`` draws the per-step noise when ``eta`` > 0; guidance as in the module doc.
+    """
     x = z
     ts = torch.linspace(1.0, 0.0, steps + 1)
     for s in range(steps):
@@ -71,5 +77,8 @@ def sample(eps_model: Callable[[torch.Tensor, float], torch.Tensor], z: torch.Te
             x0 = (x - math.sqrt(1 - ab) * eps) / math.sqrt(ab)
             eps = eps + math.sqrt(1 - ab) * guide(x0, math.sqrt(ab))
         x0 = (x - math.sqrt(1 - ab) * eps) / math.sqrt(ab)
-        x = math.sqrt(ab_next) * x0 + math.sqrt(1 - ab_next) * eps
+        sig = eta * math.sqrt((1 - ab_next) / (1 - ab) * (1 - ab / ab_next)) if eta > 0.0 else 0.0
+        x = math.sqrt(ab_next) * x0 + math.sqrt(max(1 - ab_next - sig * sig, 0.0)) * eps
+        if sig > 0.0:
+            x = x + sig * torch.randn(x.shape, generator=generator)
     return x

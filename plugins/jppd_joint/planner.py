@@ -14,6 +14,7 @@ Parameters (``stack.planner.params``; the registered variants preset some):
 | steps | 10 | sampler network evaluations S |
 | samples | 16 | joint samples M |
 | method | euler | `euler`, `midpoint` or `heun` (second order at equal evaluations) |
+| ddpm_eta | 0 | DDPM checkpoints: 0 DDIM, 1 the ancestral DDPM sampler (`jppd_ddpm`), both over the S steps |
 | guidance | dspg | `dspg`, `fixed_repulsion` or `none` |
 | lambda_max, rho0 | 5.0, 0.5 | guidance ramp lambda_max * clip((rho - rho0)/(1 - rho0), 0, 1) |
 | guide_rows | robot | `robot` or `all` rows receive the gradient |
@@ -115,7 +116,8 @@ class JointPlanner(Planner):
         self.k_out = context.horizon_steps  # a shorter horizon is served by truncation
         torch.set_num_threads(p.threads)
         self.sampler = JointSampler(self.model, p.steps, p.samples, p.method,
-                                    GuidanceSettings(p.guidance, p.lambda_max, p.rho0, p.guide_rows, p.guide_clip))
+                                    GuidanceSettings(p.guidance, p.lambda_max, p.rho0, p.guide_rows, p.guide_clip),
+                                    p.ddpm_eta)
         # the selector's risk follows the guidance (the guidance ablations swap R too)
         self.selection = SelectionWeights(risk_over=p.risk_over, w_consistency=p.w_consistency,
                                           segment_steps=p.segment_steps,

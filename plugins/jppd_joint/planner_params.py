@@ -21,6 +21,7 @@ class SamplingParams(BaseModel):
 
 class JointPlannerParams(SamplingParams):
     guidance: Literal["dspg", "fixed_repulsion", "none"] = "dspg"
+    ddpm_eta: float = Field(0.0, ge=0.0, le=1.0)  # DDPM checkpoints: 0 DDIM, 1 the ancestral DDPM sampler
     lambda_max: float = Field(5.0, ge=0)
     rho0: float = Field(0.5, ge=0, le=1)
     guide_rows: Literal["robot", "all"] = "robot"

@@ -1,6 +1,6 @@
 """Hook implementations of the jppd_joint plugin (entry point ``joint = "jppd_joint.plugin"``).
 
-Planners ``jppd``, ``jppd_uni``, ``jppd_fixedrep``, ``jppd_noguide``, ``jppd_ddpm``: one class
+Planners ``jppd``, ``jppd_uni``, ``jppd_fixedrep``, ``jppd_noguide``, ``jppd_ddpm``, ``jppd_ddim``: one class
 (``planner.JointPlanner``) with preset parameters; a scenario's ``params`` override the preset.
 Planner ``blade_separate`` and predictor ``diffusion_predictor`` (BLADE-Separate, ``blade.py``).
 Guidance ``dspg`` and ``fixed_repulsion``. torch is imported only when one of them is built.
@@ -21,8 +21,10 @@ VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
                       "JPPD ablation: a fixed APF-style repulsion instead of DSPG."),
     "jppd_noguide": ({"checkpoint": "jppd.pt", "guidance": "none"},
                      "JPPD ablation: no guidance (selection and the safety filter only)."),
-    "jppd_ddpm": ({"checkpoint": "jppd_ddpm.pt", "guidance": "dspg"},
-                  "JPPD ablation: the same network trained and sampled as DDPM (noise prediction, DDIM)."),
+    "jppd_ddpm": ({"checkpoint": "jppd_ddpm.pt", "guidance": "dspg", "ddpm_eta": 1.0},
+                  "JPPD ablation: the same network trained and sampled as DDPM (noise prediction, ancestral sampler)."),
+    "jppd_ddim": ({"checkpoint": "jppd_ddpm.pt", "guidance": "dspg", "ddpm_eta": 0.0},
+                  "JPPD ablation: the DDPM network sampled with DDIM (eta = 0)."),
 }
 
 

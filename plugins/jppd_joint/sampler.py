@@ -49,10 +49,11 @@ class JointSampler:
     """Encodes once and integrates the (guided) flow or DDPM sampler for M samples in one batch."""
 
     def __init__(self, model: JointModel, steps: int = 10, samples: int = 16, method: str = "euler",
-                 guidance: GuidanceSettings = GuidanceSettings()):
+                 guidance: GuidanceSettings = GuidanceSettings(), ddpm_eta: float = 0.0):
         self.model = model.eval()
         self.cfg = model.cfg
         self.steps, self.samples, self.method, self.guidance = steps, samples, method, guidance
+        self.ddpm_eta = ddpm_eta  # DDPM checkpoints only: 0 DDIM, 1 ancestral (ddpm.sample)
         self.last_guidance_s = 0.0  # [s] time spent in guidance during the last ``sample``
 
     @torch.no_grad()  # not inference_mode: guidance differentiates through ops that read it
@@ -130,7 +131,7 @@ class JointSampler:
                 y = flow.sample(field, z, self.steps, self.method, use_guide, rho_start)
             else:
                 y = ddpm.sample(lambda yy, t: net.denoise(yy, torch.full((m,), t), encm, attn), z, self.steps,
-                                use_guide)
+                                use_guide, self.ddpm_eta, generator)
         joint = np.broadcast_to(cond.start[None, :, None], (m, self.cfg.n_max + 1, k, 2)).astype(np.float32)
         joint[:, rows] = (start + sigma * y).numpy()
         if frozen is not None:
