@@ -99,17 +99,6 @@ def _contact_in_freeze(collision_time: float | None, onset: float) -> bool:
     return collision_time is not None and onset - 1e-9 <= collision_time <= onset + FREEZE_S + 1e-9
 
 
-def _toward_speed(h: Any) -> float | None:
-    """[m/s] the last executed command's component toward the participant touched (negative:
-    moving away, e.g. someone walking into the back of a braking robot); None without one."""
-    who = h.collision_with or ""
-    if h.outcome != "collision" or not who.startswith("participant:") or not len(h.executed_commands):
-        return None
-    k = len(h.executed_commands) - 1
-    away = h.participants.positions[k, int(who.split(":")[1])] - h.robot_positions[k]
-    return float(h.executed_commands[k, :2] @ away / max(float(np.linalg.norm(away)), 1e-9))
-
-
 def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     """``_run_episode``, with a failure reported as an ``error`` record (not stored: redone on restart)."""
     try:
@@ -137,7 +126,7 @@ def _run_episode(task: dict[str, Any]) -> dict[str, Any]:
         "robot_at_fault": bool(h.robot_at_fault), "collision_time": h.collision_time,
         "collision_with": h.collision_with, "duration_s": h.duration,
         "contact_speed": float(speed[-1]) if h.outcome == "collision" and len(speed) else None,
-        "contact_toward_speed": _toward_speed(h),
+        "contact_toward_speed": h.collision_toward_speed,
         "fallbacks": {str(k): int(v) for k, v in sorted(h.fallbacks.items())},
         "fault_counts": loop.faults.counts(),
         "non_finite_executed": int((~np.isfinite(executed)).any(axis=1).sum()),
@@ -320,7 +309,7 @@ def report(figure: int, fault: dict[str, dict], nominal: dict[str, dict], episod
                      f"at or above {CONTACT_SPEED} m/s: {len(fast)} -> {'PASS' if not fast else 'FAIL'}")
         toward = [r.get("contact_toward_speed") for r in contacts]
         if any(v is not None for v in toward):
-            lines.append("  (their components toward the person touched [m/s], negative = moving away: "
+            lines.append("  (the executed velocity's components toward what was touched [m/s], negative = moving away: "
                          + ", ".join("n/a" if v is None else f"{v:+.3f}" for v in toward) + ")")
         allc = sum(r["collision"] for r in frozen)
         lines.append(f"  (collisions at any time in those episodes: {allc})")

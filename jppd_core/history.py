@@ -88,6 +88,9 @@ class EpisodeHistory:
     collision_time: float | None = None  # [s]
     collision_with: str | None = None  # "participant:<id>" or "static"
     robot_at_fault: bool | None = None
+    # [m/s] the executed velocity's component toward what was touched (negative: moving away);
+    # robot_at_fault is this above metrics.at_fault_speed
+    collision_toward_speed: float | None = None
     fallbacks: dict[str, int] = field(default_factory=dict)  # kind -> count
     events: list[dict[str, Any]] = field(default_factory=list)  # {t, kind, detail}
     predictions: list[PredictionRecord] = field(default_factory=list)

@@ -209,7 +209,7 @@ class ClosedLoop:
             "nominal", "filtered", "executed", "status", "slack", "plans", "tracks", "visible", "samples")}
         lat: dict[str, list[float]] = {s: [] for s in STAGES}
         predictions: list[PredictionRecord] = []
-        outcome, collision_time, collision_with, at_fault = "timeout", None, None, None
+        outcome, collision_time, collision_with, toward_speed = "timeout", None, None, None
         previous_yaw: float | None = None
 
         def count(kind: str, t: float, detail: str = "") -> None:
@@ -328,15 +328,13 @@ class ClosedLoop:
                     j = int(np.argmin(clear))
                     collision_with = f"participant:{j}"
                     toward = world.participant_positions()[j] - world.robot_position
-                    toward /= max(float(np.linalg.norm(toward)), 1e-9)
-                    at_fault = bool(float(moving @ toward) > sc.metrics.at_fault_speed)
                 else:
                     collision_with = "static"
-                    # At fault when moving toward the wall or prop it touches (EVALUATION.md).
                     nearest = closest_static_point(world.robot_position, world.static_map)
                     toward = (nearest - world.robot_position) if nearest is not None else np.zeros(2)
-                    toward /= max(float(np.linalg.norm(toward)), 1e-9)
-                    at_fault = bool(float(moving @ toward) > sc.metrics.at_fault_speed)
+                toward /= max(float(np.linalg.norm(toward)), 1e-9)
+                # At fault when moving toward the participant, wall or prop it touches (EVALUATION.md).
+                toward_speed = float(moving @ toward)
                 record_state()
                 break
             if np.linalg.norm(world.robot_position - world.route.goal) <= ep.goal_tolerance:
@@ -370,7 +368,8 @@ class ClosedLoop:
             executed_commands=np.array(rec["executed"], dtype=float).reshape(steps, 3),
             filter_status=list(rec["status"]), filter_slack=np.array(rec["slack"], dtype=float),
             outcome=outcome, collision_time=collision_time, collision_with=collision_with,
-            robot_at_fault=at_fault, fallbacks=fallbacks, events=events + self.faults.occurrences,
+            robot_at_fault=None if toward_speed is None else toward_speed > sc.metrics.at_fault_speed,
+            collision_toward_speed=toward_speed, fallbacks=fallbacks, events=events + self.faults.occurrences,
             predictions=predictions,
             latencies={k: np.array(v) for k, v in lat.items()},
             filtered_commands=np.array(rec["filtered"], dtype=float).reshape(steps, 3),
