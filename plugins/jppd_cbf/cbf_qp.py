@@ -23,7 +23,11 @@ Each cycle, in the planning frame (robot at the origin):
    The unicycle decision is (v, omega); the barrier is on the look-ahead point
    ``p_l = (lookahead, 0)`` (velocity ``(v, lookahead * omega)``: relative degree one) with radius
    ``robot radius + lookahead`` so the body disc cannot overlap.
-4. A nominal command that satisfies every row exactly passes unchanged (no solve).
+   The QP's target is the nominal, plus a sideways velocity out of the path of anyone closing
+   in from behind (``jppd_cbf.sidestep``: a robot that must brake with a follower at its back is
+   run into; the barriers still decide what is safe; counted as ``sidesteps``).
+4. A nominal command that satisfies every row exactly passes unchanged (no solve); a target
+   with a sidestep that does is executed as it is (``"corrected"``).
 5. Otherwise the QP of ``jppd_cbf.problem`` is solved exactly by enumerating its active sets
    (``jppd_cbf.exact2d``: two decision variables, bounded work, no iterations; parameter
    ``solver``), re-checked like any answer; where it declines (more than ``max_branching``
@@ -50,7 +54,7 @@ Each cycle, in the planning frame (robot at the origin):
 ``reason`` (for ``"brake"``). ``counters`` holds
 the episode's totals (``cycles``, ``pass``, ``corrected``, ``released``, ``brake``,
 ``barrier_violations``, ``solver_failures``, ``forced_failures``, ``recheck_failures``,
-``non_finite``, ``exact_fallbacks``); the loop's metrics count ``released`` and ``brake`` from the statuses.
+``non_finite``, ``exact_fallbacks``, ``sidesteps``); the loop's metrics count ``released`` and ``brake`` from the statuses.
 
 Runtime failures never raise: any exception inside the cycle brakes with
 ``reason = "error: ..."``.
@@ -72,6 +76,7 @@ from jppd_cbf.hard_set import HardSet, holonomic_hard_set, unicycle_hard_set
 from jppd_cbf.osqp_backend import PRIMAL_INFEASIBLE, SOLVED, OsqpBackend, Solution
 from jppd_cbf.params import CbfQpParams
 from jppd_cbf.problem import Check, FilterQp, check
+from jppd_cbf.sidestep import sidestep
 from jppd_core.adapters import brake_command
 from jppd_core.interfaces import ComponentContext, FilterInput, SafetyFilter
 from jppd_core.types import Command, FilterResult
@@ -80,7 +85,7 @@ TOL = 1e-6  # SAFETY.md rule 3: slack threshold and float64 re-check tolerance [
 MAX_ABS = 1e6  # [m/s, m] larger QP data is treated as non-finite input
 MAX_SCAN_GAP = 0.3  # [s] scan_velocity: an older previous scan gives no speed estimate
 COUNTERS = ("cycles", "pass", "corrected", "released", "brake", "barrier_violations", "solver_failures",
-            "forced_failures", "recheck_failures", "non_finite", "exact_fallbacks")
+            "forced_failures", "recheck_failures", "non_finite", "exact_fallbacks", "sidesteps")
 
 
 class CbfQpFilter(SafetyFilter):
@@ -143,11 +148,19 @@ class CbfQpFilter(SafetyFilter):
         # a unicycle cannot move sideways; a holonomic base keeps the nominal yaw rate if within its limit
         nominal_ok = nominal.vy == 0.0 if self.unicycle else abs(nominal.yaw_rate) <= self.context.robot.max_yaw_rate
         at_nominal = check(qp, u_nom, TOL)
+        # the target differs from the nominal only by a sidestep (jppd_cbf.sidestep)
+        raw = np.array([nominal.vx, nominal.yaw_rate]) if self.unicycle else np.array([nominal.vx, nominal.vy])
+        stepping = bool(np.any(u_nom != raw))
+        if stepping:
+            self.counters["sidesteps"] += 1
         if nominal_ok and at_nominal.hard_violation <= 0.0 and not np.any(at_nominal.barrier_violation > 0.0):
-            self.counters["pass"] += 1
-            return FilterResult(stamp=request.observation.stamp, command=nominal, nominal=nominal, status="pass",
-                                slack=0.0, diagnostics=self._diagnostics(qp, labels, u_nom, at_nominal, "not_run",
-                                                                         0, False, 0.0))
+            status = "corrected" if stepping else "pass"
+            self.counters[status] += 1
+            correction = float(np.linalg.norm(u_nom - raw))
+            return FilterResult(stamp=request.observation.stamp, command=self._command(u_nom, nominal) if stepping
+                                else nominal, nominal=nominal, status=status, slack=0.0,
+                                diagnostics=self._diagnostics(qp, labels, u_nom, at_nominal, "not_run", 0, False,
+                                                              correction))
         accept = functools.partial(self._accepted, qp)
         sol, stage = self._exact(qp, accept) if self.params.solver == "exact" else (None, "")
         if sol is None:
@@ -167,7 +180,7 @@ class CbfQpFilter(SafetyFilter):
         else:
             status = "corrected"
         self.counters[status] += 1
-        correction = float(np.linalg.norm(sol.u - u_nom))
+        correction = float(np.linalg.norm(sol.u - raw))
         diagnostics = self._diagnostics(qp, labels, sol.u, result, sol.status, sol.iterations, sol.polished,
                                         correction)
         diagnostics["stage"] = stage
@@ -270,6 +283,7 @@ class CbfQpFilter(SafetyFilter):
             u_nom, W = np.array([nominal.vx, nominal.vy]), np.ones(2)
             step = limits.max_accel * dt  # the acceleration polygon lies in this square around v_now
             box_lo, box_hi = v_now - step, v_now + step
+        u_nom = u_nom + np.linalg.solve(J, self._sidestep(tracks, v_now, J @ u_nom))
         n = len(tracks.radii)
         classes = tracks.classes if len(tracks.classes) == n else ("",) * n
         accel = np.array([p.class_accel.get(c, p.participant_accel) for c in classes], dtype=np.float64)
@@ -304,6 +318,14 @@ class CbfQpFilter(SafetyFilter):
                 and not np.any(np.isnan(qp.lower))):
             return None, ()
         return qp, rows.labels
+
+    def _sidestep(self, tracks: Any, v_now: np.ndarray, target: np.ndarray) -> np.ndarray:
+        """The sideways velocity [m/s] (of the reference point) out of an overtaker's path (``jppd_cbf.sidestep``)."""
+        p = self.params
+        v_centre = np.array([v_now[0], 0.0]) if self.unicycle else v_now
+        return sidestep(tracks.positions, tracks.velocities, tracks.radii, self.context.robot.radius, v_centre,
+                        target, p.sidestep_horizon, p.sidestep_clearance, p.sidestep_gain, p.sidestep_speed,
+                        p.sidestep_min_closing)
 
     def _moving_scan(self, request: FilterInput, ref: np.ndarray, points: np.ndarray, segments: np.ndarray,
                      discs: np.ndarray, tracks: Any, r_ref: float) -> bar.Obstacles:

@@ -29,6 +29,11 @@
 | `release_no_approach_factor` | 100 | - | soft stage (released commands, exact solver): closing in on anyone weighs this many times more than falling short of a demanded retreat (`CbfQpFilter._release_qp`); 0: the plain soft QP (what OSQP solves) |
 | `contact_horizon` | 0.5 | s | release priority: "closing in" is judged toward where a participant will be when it reaches the robot (its tracked velocity, at most this far ahead): racing ahead of someone overtaking from behind counts as closing in (0: where it is now) |
 | `credit_opening` | false | - | time-to-brake bound: a participant walking away is credited with its opening speed (false: it may stop at once, e.g. by bumping into someone, so the robot keeps its own stopping distance behind anyone it follows; safety campaign v7) |
+| `sidestep_horizon` | 3.0 | s | step out of the path of anyone closing in from behind who would reach the robot within this time (`jppd_cbf.sidestep`: the QP's target gets a sideways velocity; the barriers still decide; 0: off) |
+| `sidestep_clearance` | 0.3 | m | how far beyond touching (sum of radii) the robot steps out of their path |
+| `sidestep_gain` | 1.0 | 1/s | sideways speed per metre still inside their path |
+| `sidestep_speed` | 0.4 | m/s | cap of that sideways speed |
+| `sidestep_min_closing` | 0.1 | m/s | slower closing is not overtaking |
 | `solver` | exact | - | `exact`: the two-variable QP solved by active-set enumeration (`jppd_cbf.exact2d`, bounded work, no iterations), OSQP only where it declines or its answer fails the re-check; `osqp`: OSQP every time |
 | `max_branching` | 6 | - | exact soft stage: at most this many barriers crossing the reachable box (2^k subsets); more: OSQP |
 | `eps_abs` | 1e-3 | - | OSQP absolute tolerance of the ADMM phase; polishing then solves the active set exactly (if it fails or the re-check rejects the answer, ADMM continues at 1/100 and 1/10,000 of the tolerances, then once more from a zero warm start); every row is re-checked within 1e-6 |
@@ -76,6 +81,11 @@ class CbfQpParams(BaseModel):
     release_no_approach_factor: float = Field(100.0, ge=0.0, le=1e4)
     contact_horizon: float = Field(0.5, ge=0.0, le=5.0)  # [s]
     credit_opening: bool = False
+    sidestep_horizon: float = Field(3.0, ge=0.0, le=30.0)  # [s]
+    sidestep_clearance: float = Field(0.3, ge=0.0, le=5.0)  # [m]
+    sidestep_gain: float = Field(1.0, ge=0.0, le=100.0)  # [1/s]
+    sidestep_speed: float = Field(0.4, ge=0.0, le=5.0)  # [m/s]
+    sidestep_min_closing: float = Field(0.1, gt=0.0, le=5.0)  # [m/s]
     solver: Literal["exact", "osqp"] = "exact"
     max_branching: int = Field(6, ge=0, le=8)
     eps_abs: float = Field(1e-3, gt=0.0, le=1e-2)
@@ -93,6 +103,7 @@ class CbfQpParams(BaseModel):
 
 
 ROBUST_OFF = {"participant_accel": 0.0, "class_accel": {}, "velocity_sigmas": 0.0, "brake_decel_fraction": 0.0,
-              "scan_obstacles": 0, "contact_horizon": 0.0}
-"""Parameters that reduce the barrier to the plain CBF of the issue (tracked velocity, no margin for
-acceleration or braking): the QP checks of SAFETY.md figures 1 and 2 are written for that form."""
+              "scan_obstacles": 0, "contact_horizon": 0.0, "sidestep_horizon": 0.0}
+"""Parameters that reduce the filter to the plain CBF-QP of the issue (tracked velocity, no margin for
+acceleration or braking, the nominal as the target): the QP checks of SAFETY.md figures 1 and 2 are
+written for that form."""
