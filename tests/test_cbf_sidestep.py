@@ -10,17 +10,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from jppd_cbf import scenes
 from jppd_cbf.cbf_qp import CbfQpFilter
 from jppd_cbf.sidestep import sidestep
+
 from jppd_core.testing import make_context
 from jppd_core.types import Command, RobotLimits
 
 DT = 0.1
 LIMITS = RobotLimits("holonomic", 0.2, 1.0, 1.5, 1.5)
 R_P = 0.25
-ARGS = dict(horizon=3.0, clearance=0.3, gain=1.0, max_speed=0.4, min_closing=0.1)
+ARGS = {"horizon": 3.0, "clearance": 0.3, "gain": 1.0, "max_speed": 0.4, "min_closing": 0.1}
 
 
 def _step(q: list[float], w: list[float], v: list[float] = (0.6, 0.0), target: list[float] = (0.6, 0.0),
