@@ -21,7 +21,7 @@
 | `scan_separation` | 0.3 | m | points chosen are at least this far apart (one row per nearby object, not per beam) |
 | `scan_accel` | 1.5 | m/s^2 | acceleration bound of such a point in the time-to-brake bound (it may be a person who starts moving) |
 | `scan_speed` | 1.0 | m/s | closing speed such a point may already have, unseen (one scan shows no motion: it may be someone walking at the robot), in the time-to-brake bound |
-| `scan_velocity` | false | - | also estimate each such point's closing speed from the previous scan's unexplained points (nearest neighbour, `barriers.scan_closing_speeds`) and use it where it exceeds `scan_speed` (someone untracked walking faster than that); off by default until a campaign measures it |
+| `scan_velocity` | true | - | also estimate each such point's closing speed from the previous scan's unexplained points (nearest neighbour, `barriers.scan_closing_speeds`) and use it where it exceeds `scan_speed` (someone untracked walking faster than that: safety campaign v8, figure 6, seed 274; on tuning seeds it changed no nominal outcome) |
 | `scan_speed_max` | 2.5 | m/s | cap of that estimate (a localization jump moves every point at once) |
 | `lookahead` | 0.15 | m | unicycle: distance of the look-ahead point ahead of the centre |
 | `yaw_weight` | 0.05 | m^2 | unicycle: cost of a yaw-rate change relative to a speed change |
@@ -73,7 +73,7 @@ class CbfQpParams(BaseModel):
     scan_separation: float = Field(0.3, gt=0.0, le=5.0)  # [m]
     scan_accel: float = Field(1.5, ge=0.0, le=20.0)  # [m/s^2]
     scan_speed: float = Field(1.0, ge=0.0, le=5.0)  # [m/s]
-    scan_velocity: bool = False
+    scan_velocity: bool = True
     scan_speed_max: float = Field(2.5, ge=0.0, le=10.0)  # [m/s]
     lookahead: float = Field(0.15, gt=0.0, le=2.0)  # [m]
     yaw_weight: float = Field(0.05, gt=0.0)  # [m^2]
