@@ -149,7 +149,7 @@ class CbfQpFilter(SafetyFilter):
         nominal_ok = nominal.vy == 0.0 if self.unicycle else abs(nominal.yaw_rate) <= self.context.robot.max_yaw_rate
         at_nominal = check(qp, u_nom, TOL)
         # the target differs from the nominal only by a sidestep (jppd_cbf.sidestep)
-        raw = np.array([nominal.vx, nominal.yaw_rate]) if self.unicycle else np.array([nominal.vx, nominal.vy])
+        raw = self._decision(nominal)
         stepping = bool(np.any(u_nom != raw))
         if stepping:
             self.counters["sidesteps"] += 1
@@ -273,16 +273,17 @@ class CbfQpFilter(SafetyFilter):
             J = np.array([[1.0, 0.0], [0.0, p.lookahead]])
             r_ref = limits.radius + p.lookahead
             hard: HardSet = unicycle_hard_set(float(v_now[0]), limits, dt, p.max_reverse_speed)
-            u_nom, W = np.array([nominal.vx, nominal.yaw_rate]), np.array([1.0, p.yaw_weight])
+            W = np.array([1.0, p.yaw_weight])
             step = limits.max_accel * dt  # the acceleration box and the yaw-rate box hold the hard set
             box_lo = np.array([v_now[0] - step, -limits.max_yaw_rate])
             box_hi = np.array([v_now[0] + step, limits.max_yaw_rate])
         else:
             ref, J, r_ref = np.zeros(2), np.eye(2), limits.radius
             hard = holonomic_hard_set(v_now, limits, dt)
-            u_nom, W = np.array([nominal.vx, nominal.vy]), np.ones(2)
+            W = np.ones(2)
             step = limits.max_accel * dt  # the acceleration polygon lies in this square around v_now
             box_lo, box_hi = v_now - step, v_now + step
+        u_nom = self._decision(nominal)
         u_nom = u_nom + np.linalg.solve(J, self._sidestep(tracks, v_now, J @ u_nom))
         n = len(tracks.radii)
         classes = tracks.classes if len(tracks.classes) == n else ("",) * n
@@ -318,6 +319,10 @@ class CbfQpFilter(SafetyFilter):
                 and not np.any(np.isnan(qp.lower))):
             return None, ()
         return qp, rows.labels
+
+    def _decision(self, command: Command) -> np.ndarray:
+        """A command as the QP's decision: ``(vx, yaw_rate)`` (unicycle) or ``(vx, vy)`` (holonomic)."""
+        return np.array([command.vx, command.yaw_rate] if self.unicycle else [command.vx, command.vy])
 
     def _sidestep(self, tracks: Any, v_now: np.ndarray, target: np.ndarray) -> np.ndarray:
         """The sideways velocity [m/s] (of the reference point) out of an overtaker's path (``jppd_cbf.sidestep``)."""
