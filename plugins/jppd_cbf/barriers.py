@@ -159,16 +159,18 @@ def _surface_distance(points: np.ndarray, segments: np.ndarray, discs: np.ndarra
     best = np.full(len(points), np.inf)
     if len(points) == 0:
         return best
+    # x and y as separate (P, 1) / (S,) arrays: the filter runs this every cycle on a few hundred
+    # returns, where numpy's cost is per call, and strided (..., 0) views double the calls
+    px, py = points[:, 0:1], points[:, 1:2]
     if len(segments):
-        a, e = segments[None, :, 0], segments[None, :, 1] - segments[None, :, 0]  # (1, S, 2)
-        ee = e[..., 0] ** 2 + e[..., 1] ** 2
-        rel = points[:, None] - a
-        t = np.clip((rel[..., 0] * e[..., 0] + rel[..., 1] * e[..., 1]) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
-        off = rel - t[..., None] * e
-        best = np.hypot(off[..., 0], off[..., 1]).min(axis=1)
+        ax, ay = segments[:, 0, 0], segments[:, 0, 1]
+        ex, ey = segments[:, 1, 0] - ax, segments[:, 1, 1] - ay
+        ee = ex**2 + ey**2
+        rx, ry = px - ax, py - ay
+        t = np.clip((rx * ex + ry * ey) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+        best = np.hypot(rx - t * ex, ry - t * ey).min(axis=1)
     if len(discs):
-        rel = points[:, None] - discs[None, :, :2]
-        best = np.minimum(best, np.abs(np.hypot(rel[..., 0], rel[..., 1]) - discs[None, :, 2]).min(axis=1))
+        best = np.minimum(best, np.abs(np.hypot(px - discs[:, 0], py - discs[:, 1]) - discs[:, 2]).min(axis=1))
     return best
 
 
@@ -184,9 +186,8 @@ def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray,
     pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
     keep = ~(_surface_distance(pts, segments, discs) <= explained)
     if len(track_radii) and len(pts):
-        d = pts[:, None] - track_positions[None]
-        to_tracks = np.hypot(d[..., 0], d[..., 1]) - track_radii[None]
-        keep &= ~np.any(to_tracks <= explained, axis=1)
+        to_tracks = np.hypot(pts[:, 0:1] - track_positions[:, 0], pts[:, 1:2] - track_positions[:, 1]) - track_radii
+        keep &= ~(to_tracks <= explained).any(axis=1)
     return pts[keep], gaps[keep]
 
 

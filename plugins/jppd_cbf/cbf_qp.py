@@ -63,7 +63,6 @@ Runtime failures never raise: any exception inside the cycle brakes with
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -161,15 +160,25 @@ class CbfQpFilter(SafetyFilter):
                                 else nominal, nominal=nominal, status=status, slack=0.0,
                                 diagnostics=self._diagnostics(qp, labels, u_nom, at_nominal, "not_run", 0, False,
                                                               correction))
-        accept = functools.partial(self._accepted, qp)
+        checks: dict[bytes, Check] = {}  # the float64 check of each decision tried, done once
+
+        def checked(u: np.ndarray) -> Check:
+            key = np.asarray(u, dtype=np.float64).tobytes()
+            if key not in checks:
+                checks[key] = check(qp, u, TOL)
+            return checks[key]
+
+        def accept(sol: Solution) -> bool:
+            return self._accepted(sol, checked(sol.u))
+
         sol, stage = self._exact(qp, accept) if self.params.solver == "exact" else (None, "")
         if sol is None:
             sol, stage = self._osqp(qp, accept)
         if sol.status != SOLVED:
             self.counters["solver_failures"] += 1
             return self._brake(request, f"solver status {sol.status!r}", sol.status, qp.barriers)
-        result = check(qp, sol.u, TOL)
-        if not self._accepted(qp, sol, result):
+        result = checked(sol.u)
+        if not self._accepted(sol, result):
             self.counters["recheck_failures"] += 1
             return self._brake(request, "float64 re-check failed", sol.status, qp.barriers)
         slack = float(np.max(result.barrier_violation, initial=0.0))
@@ -247,10 +256,9 @@ class CbfQpFilter(SafetyFilter):
 
     # ------------------------------------------------------------------------------ parts
     @staticmethod
-    def _accepted(qp: FilterQp, sol: Solution, result: Check | None = None) -> bool:
-        """The float64 re-check: finite, every hard row within 1e-6, and each barrier's violation
-        no larger than the slack the solver reported (0 in the hard stage)."""
-        result = result if result is not None else check(qp, sol.u, TOL)
+    def _accepted(sol: Solution, result: Check) -> bool:
+        """The float64 re-check (``result``, of ``sol.u``): finite, every hard row within 1e-6, and each
+        barrier's violation no larger than the slack the solver reported (0 in the hard stage)."""
         return (result.finite and bool(np.all(np.isfinite(sol.s))) and result.hard_violation <= TOL
                 and bool(np.all(result.barrier_violation <= np.maximum(sol.s, 0.0) + TOL))
                 and bool(np.all(sol.s >= -TOL)))
@@ -263,9 +271,10 @@ class CbfQpFilter(SafetyFilter):
         tracks = request.tracks
         smap = request.observation.static_map
         segments, discs = smap.all_segments(), smap.discs
-        if not (np.all(np.isfinite(v_now)) and np.all(np.isfinite(tracks.positions))
-                and np.all(np.isfinite(tracks.velocities)) and np.all(np.isfinite(tracks.radii))
-                and np.all(np.isfinite(segments)) and np.all(np.isfinite(discs))):
+        # ndarray.all() rather than np.all: the filter's budget is a millisecond and numpy's cost per call
+        if not (np.isfinite(v_now).all() and np.isfinite(tracks.positions).all()
+                and np.isfinite(tracks.velocities).all() and np.isfinite(tracks.radii).all()
+                and np.isfinite(segments).all() and np.isfinite(discs).all()):
             return None, ()
         nominal = request.nominal
         if self.unicycle:
@@ -284,19 +293,21 @@ class CbfQpFilter(SafetyFilter):
             step = limits.max_accel * dt  # the acceleration polygon lies in this square around v_now
             box_lo, box_hi = v_now - step, v_now + step
         u_nom = self._decision(nominal)
-        u_nom = u_nom + np.linalg.solve(J, self._sidestep(tracks, v_now, J @ u_nom))
+        shift = self._sidestep(tracks, v_now, J @ u_nom)
+        if shift.any():  # mostly nobody closes in from behind: no 2x2 solve then
+            u_nom = u_nom + np.linalg.solve(J, shift)
         n = len(tracks.radii)
         classes = tracks.classes if len(tracks.classes) == n else ("",) * n
         accel = np.array([p.class_accel.get(c, p.participant_accel) for c in classes], dtype=np.float64)
         cov = np.asarray(tracks.covariances, dtype=np.float64)[:, 2:4, 2:4]
-        if not np.all(np.isfinite(cov)):  # an unknown velocity is the tracker's problem: brake
+        if not np.isfinite(cov).all():  # an unknown velocity is the tracker's problem: brake
             return None, ()
         people = bar.select_participants(ref, tracks.positions, tracks.velocities, tracks.radii, tracks.ids, r_ref,
                                          p.participant_range, p.max_participants, accel, cov)
         static = bar.select_static(ref, segments, discs, r_ref, p.segment_range, p.max_static)
         scan = request.observation.scan
         points = scan.points() if scan is not None and p.scan_obstacles else np.zeros((0, 2))
-        if not np.all(np.isfinite(points)):
+        if not np.isfinite(points).all():
             return None, ()
         if p.scan_velocity and p.scan_obstacles and scan is not None:
             unexplained = self._moving_scan(request, ref, points, segments, discs, tracks, r_ref)
@@ -314,9 +325,9 @@ class CbfQpFilter(SafetyFilter):
         finite_lower = qp.lower[np.isfinite(qp.lower)]
         data = np.concatenate([qp.u_nom, qp.G.ravel(), qp.g, qp.H.ravel(), qp.upper, finite_lower])
         # NaN, inf, or magnitudes no base reaches (1e308 overflows OSQP's data checks, which then
-        # print and keep the old problem): not a problem to solve, brake instead
-        if not (np.all(np.isfinite(data)) and np.all(np.abs(data) <= MAX_ABS)
-                and not np.any(np.isnan(qp.lower))):
+        # print and keep the old problem): not a problem to solve, brake instead (|NaN| <= x is
+        # False, so the bound is the finiteness check too)
+        if not ((np.abs(data) <= MAX_ABS).all() and not np.isnan(qp.lower).any()):
             return None, ()
         return qp, rows.labels
 

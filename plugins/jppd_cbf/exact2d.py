@@ -5,10 +5,14 @@ one of finitely many candidates, and both stages are solved exactly by enumerati
 
 - hard stage (barriers hard; minimise ``sum W_k (u_k - u_nom_k)^2`` over ``A u >= b``): the optimum
   is ``u_nom`` (no active row), the weighted projection of ``u_nom`` onto one row's line, or the
-  intersection of two rows' lines. Every candidate is checked against every row; the feasible
-  one with the least objective is the optimum (any feasible point costs at least the optimum,
-  and the optimum is a candidate). No feasible candidate: the rows have no common point
-  (``"primal infeasible"``, the soft stage follows).
+  intersection of two rows' lines. At least one active row is violated by ``u_nom`` (KKT:
+  ``W (u* - u_nom) = sum_i lambda_i A_i`` with ``lambda >= 0`` over the active rows, so
+  ``sum_i lambda_i (A_i u_nom - b_i) = -(u* - u_nom)^T W (u* - u_nom) < 0``), so only the lines
+  ``u_nom`` violates give projections, and only pairs with one of them give vertices. Every
+  candidate is checked against every row; the feasible one with the least objective is the
+  optimum (any feasible point costs at least the optimum, and the optimum is a candidate). No
+  feasible candidate: the rows have no common point (``"primal infeasible"``, the soft stage
+  follows).
 - soft stage (``f(u) = sum W (u - u_nom)^2 + sum_j rho_j (v_j + v_j^2)``, ``v_j = max(g_j - G_j u, 0)``,
   over the hard rows): on the region where exactly the barriers ``S`` are violated, ``f`` is the
   quadratic ``Q_S``; the optimum minimises ``Q_S`` over that region, a polygon whose edges lie on
@@ -28,6 +32,8 @@ returned is re-checked in float64 by the filter like any OSQP answer.
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -51,14 +57,30 @@ def _range_on_box(A: np.ndarray, centre: np.ndarray, half: np.ndarray) -> tuple[
     return mid - spread, mid + spread
 
 
-def _vertices(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """(P, 2) intersections of every pair of non-parallel lines ``A_i u = b_i``."""
-    i, j = np.triu_indices(len(b), 1)
+@functools.lru_cache(maxsize=256)
+def _pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Every index pair ``i < j`` of ``n`` lines (``np.triu_indices``: costly, so cached per size)."""
+    i, j = np.triu_indices(n, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
+
+
+def _vertices(A: np.ndarray, b: np.ndarray, among: np.ndarray | None = None) -> np.ndarray:
+    """(P, 2) intersections of every pair of non-parallel lines ``A_i u = b_i`` (pairs in
+    ``np.triu_indices`` order); with ``among`` (L,) bool, only the pairs with a line in it."""
+    i, j = _pairs(len(b))
+    if among is not None:
+        keep = among[i] | among[j]
+        i, j = i[keep], j[keep]
+    norms = np.sqrt(A[:, 0] ** 2 + A[:, 1] ** 2)  # np.linalg.norm(A, axis=1), without its overhead
     a1, a2 = A[i], A[j]
     det = a1[:, 0] * a2[:, 1] - a1[:, 1] * a2[:, 0]
-    ok = np.abs(det) > _PARALLEL * np.linalg.norm(a1, axis=1) * np.linalg.norm(a2, axis=1) + 1e-300
-    det, a1, a2, b1, b2 = det[ok], a1[ok], a2[ok], b[i][ok], b[j][ok]
-    return np.stack([(b1 * a2[:, 1] - b2 * a1[:, 1]) / det, (a1[:, 0] * b2 - a2[:, 0] * b1) / det], axis=1)
+    ok = np.abs(det) > _PARALLEL * norms[i] * norms[j] + 1e-300
+    det, a1, a2, b1, b2 = det[ok], a1[ok], a2[ok], b[i[ok]], b[j[ok]]
+    out = np.empty((len(det), 2))
+    out[:, 0] = (b1 * a2[:, 1] - b2 * a1[:, 1]) / det
+    out[:, 1] = (a1[:, 0] * b2 - a2[:, 0] * b1) / det
+    return out
 
 
 def _projections(c: np.ndarray, Minv: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -86,8 +108,10 @@ def solve_hard(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray) -> Solution
         return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
     live = lo <= b + FEAS_TOL  # rows that can be active somewhere in the box
     Al, bl = A[live], b[live]
+    violated = Al @ qp.u_nom < bl  # by the nominal: one of them is active at the optimum (docstring)
     Minv = np.diag(1.0 / qp.W)[None]
-    cands = np.concatenate([qp.u_nom[None], _projections(qp.u_nom[None], Minv, Al, bl)[0], _vertices(Al, bl)])
+    cands = np.concatenate([qp.u_nom[None], _projections(qp.u_nom[None], Minv, Al[violated], bl[violated])[0],
+                            _vertices(Al, bl, violated)])
     ok = _feasible(cands, A, b)
     if not np.any(ok):
         return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
