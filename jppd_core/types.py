@@ -34,11 +34,11 @@ class Frame2D:
     def __post_init__(self) -> None:
         object.__setattr__(self, "origin", _frozen_array(self.origin))
 
-    @property
+    @functools.cached_property
     def rotation(self) -> np.ndarray:
-        """(2, 2) rotation from frame coordinates to world coordinates."""
+        """(2, 2) rotation from frame coordinates to world coordinates (read-only; computed once)."""
         c, s = np.cos(self.yaw), np.sin(self.yaw)
-        return np.array([[c, -s], [s, c]])
+        return _frozen_array([[c, -s], [s, c]])
 
     def points_to_frame(self, p: np.ndarray) -> np.ndarray:
         """World points (..., 2) [m] -> frame points (..., 2) [m]."""

@@ -51,6 +51,7 @@ slowed where a worst-case participant could reach it before it can stop.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -110,6 +111,16 @@ def closest_points_on_segments(p: np.ndarray, segments: np.ndarray) -> np.ndarra
     return a + t[:, None] * e
 
 
+def _norms(v: np.ndarray) -> np.ndarray:
+    """(B,) row norms of ``v`` (B, 2): ``np.linalg.norm(v, axis=1)``, bit for bit, without its overhead."""
+    return np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
+
+
+@functools.lru_cache(maxsize=64)
+def _static_labels(segments: int, discs: int) -> tuple[str, ...]:
+    return tuple(f"segment:{k}" for k in range(segments)) + tuple(f"disc:{k}" for k in range(discs))
+
+
 def _nearest(gaps: np.ndarray, keep: np.ndarray, cap: int) -> np.ndarray:
     """Indices of the ``cap`` smallest gaps among ``keep`` (stable, so ties keep input order)."""
     idx = np.flatnonzero(keep)
@@ -128,7 +139,7 @@ def select_participants(p: np.ndarray, positions: np.ndarray, velocities: np.nda
     """
     if len(radii) == 0 or cap == 0:
         return Obstacles.empty()
-    gaps = np.linalg.norm(positions - p[None], axis=1) - radii - r_ref
+    gaps = _norms(positions - p[None]) - radii - r_ref
     idx = _nearest(gaps, gaps <= max_range, cap)
     return Obstacles(positions[idx], velocities[idx], radii[idx], tuple(f"track:{int(ids[i])}" for i in idx),
                      None if accel is None else accel[idx], None if velocity_cov is None else velocity_cov[idx])
@@ -139,17 +150,17 @@ def select_static(p: np.ndarray, segments: np.ndarray, discs: np.ndarray, r_ref:
     """Static segments (S, 2, 2) [m] (closest points) and disc props (D, 3) [m] near ``p`` (2,) [m]."""
     if cap == 0:
         return Obstacles.empty()
-    centres = [closest_points_on_segments(p, segments)] if len(segments) else []
-    radii = [np.zeros(len(segments))] if len(segments) else []
-    labels = [f"segment:{k}" for k in range(len(segments))]
-    if len(discs):
-        centres.append(discs[:, :2])
-        radii.append(discs[:, 2])
-        labels += [f"disc:{k}" for k in range(len(discs))]
-    if not centres:
+    if len(segments) and len(discs):
+        c = np.concatenate([closest_points_on_segments(p, segments), discs[:, :2]])
+        r = np.concatenate([np.zeros(len(segments)), discs[:, 2]])
+    elif len(segments):
+        c, r = closest_points_on_segments(p, segments), np.zeros(len(segments))
+    elif len(discs):
+        c, r = discs[:, :2], discs[:, 2]
+    else:
         return Obstacles.empty()
-    c, r = np.concatenate(centres), np.concatenate(radii)
-    gaps = np.linalg.norm(c - p[None], axis=1) - r - r_ref
+    labels = _static_labels(len(segments), len(discs))
+    gaps = _norms(c - p[None]) - r - r_ref
     idx = _nearest(gaps, gaps <= max_range, cap)
     return Obstacles(c[idx], np.zeros((len(idx), 2)), r[idx], tuple(labels[i] for i in idx))
 
@@ -182,7 +193,7 @@ def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray,
     (none of them within ``explained`` [m])."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     gaps = np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) - r_ref  # hypot: far less overhead than norm
-    near = np.isfinite(gaps) & (gaps <= max_range)
+    near = gaps <= max_range  # False for NaN too
     pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
     keep = ~(_surface_distance(pts, segments, discs) <= explained)
     if len(track_radii) and len(pts):
@@ -313,15 +324,9 @@ def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
     Someone overtaking from behind is "behind" now, "ahead" at contact: moving on counts as
     retreat under ``G`` and as closing in under ``G_contact`` (``CbfQpFilter._release_qp``).
     """
-    diff = p[None] - obstacles.centres  # (B, 2) [m]
-    dist = np.linalg.norm(diff, axis=1)
-    R = r_ref + obstacles.radii + margin
+    diff, dist, R, ok, scale, grad, tracked = _geometry(p, obstacles, r_ref, margin)
     h = dist**2 - R**2
-    ok = dist >= _COINCIDENT
-    scale = np.where(ok, 2.0 * dist, 1.0)
-    grad = np.where(ok[:, None], diff, 0.0) * (2.0 / scale)[:, None]  # unit vector (or 0)
     G = grad @ J
-    tracked = np.einsum("ij,ij->i", grad, obstacles.velocities)  # obstacle's speed toward p [m/s]
     accel = obstacles.accel_or_zero()
     closing = tracked
     if obstacles.velocity_cov is not None and velocity_sigmas > 0.0:
@@ -333,13 +338,36 @@ def barrier_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
     if decel > 0.0:
         c_max = brake_bound(dist - R, closing if credit_opening else np.maximum(closing, 0.0), accel, dt, decel)
         g = np.where(ok, np.maximum(g, -c_max), g)
-    G_contact = G
-    if contact_horizon > 0.0:
-        gap = dist - R
-        tau = np.where((tracked > 0.0) & (gap > 0.0), np.minimum(gap / np.maximum(tracked, 1e-9), contact_horizon), 0.0)
-        if np.any(tau > 0.0):
-            ahead = diff - tau[:, None] * obstacles.velocities
-            far = np.linalg.norm(ahead, axis=1)
-            unit = np.where((far >= _COINCIDENT)[:, None], ahead / np.maximum(far, _COINCIDENT)[:, None], grad)
-            G_contact = np.where((tau > 0.0)[:, None], unit, grad) @ J
+    G_contact = contact_rows(p, J, obstacles, r_ref, margin, contact_horizon) if contact_horizon > 0.0 else G
     return BarrierRows(G, g, h, dist, obstacles.labels, G_contact)
+
+
+def _geometry(p: np.ndarray, obstacles: Obstacles, r_ref: float, margin: float) -> tuple[np.ndarray, ...]:
+    """``diff`` (B, 2) [m] from each obstacle to ``p``, ``dist`` (B,) [m], ``R`` (B,) [m] radii plus
+    margin, ``ok`` (B,) not coincident, ``scale`` (B,) the row normaliser, ``grad`` (B, 2) unit
+    vector obstacle -> p (0 where coincident), ``tracked`` (B,) [m/s] the obstacle's speed toward p."""
+    diff = p[None] - obstacles.centres
+    dist = _norms(diff)
+    R = r_ref + obstacles.radii + margin
+    ok = dist >= _COINCIDENT
+    scale = np.where(ok, 2.0 * dist, 1.0)
+    grad = np.where(ok[:, None], diff, 0.0) * (2.0 / scale)[:, None]
+    tracked = np.einsum("ij,ij->i", grad, obstacles.velocities)
+    return diff, dist, R, ok, scale, grad, tracked
+
+
+def contact_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: float, margin: float,
+                 contact_horizon: float) -> np.ndarray:
+    """(B, 2) ``BarrierRows.G_contact`` (``barrier_rows``): each row's direction from where its
+    obstacle will be when it reaches ``p`` (moved on by its velocity for the time it needs to close
+    the gap at its tracked closing speed, at most ``contact_horizon`` [s]). Only the exact soft
+    stage's release priority reads it, so the filter computes it on demand."""
+    diff, dist, R, _, _, grad, tracked = _geometry(p, obstacles, r_ref, margin)
+    gap = dist - R
+    tau = np.where((tracked > 0.0) & (gap > 0.0), np.minimum(gap / np.maximum(tracked, 1e-9), contact_horizon), 0.0)
+    if not np.any(tau > 0.0):
+        return grad @ J
+    ahead = diff - tau[:, None] * obstacles.velocities
+    far = _norms(ahead)
+    unit = np.where((far >= _COINCIDENT)[:, None], ahead / np.maximum(far, _COINCIDENT)[:, None], grad)
+    return np.where((tau > 0.0)[:, None], unit, grad) @ J

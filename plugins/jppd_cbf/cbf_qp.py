@@ -63,6 +63,7 @@ Runtime failures never raise: any exception inside the cycle brakes with
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Mapping
 from typing import Any
@@ -222,8 +223,8 @@ class CbfQpFilter(SafetyFilter):
         slowly). The first gets an extra row ``Gc_j u >= 0`` with weight ``factor * rho_j``; a row
         with ``g_j <= 0`` (approach at most ``-g_j``) is all "closing in": an extra row
         ``Gc_j u >= g_j`` with that weight, merged into the row itself (``(1 + factor) rho_j``)
-        where ``Gc_j = G_j``. ``Gc`` is ``qp.G_contact``: the direction toward where the
-        participant will be at contact (``barriers.barrier_rows``), so racing ahead of someone
+        where ``Gc_j = G_j``. ``Gc`` is ``qp.contact_rows()``: the direction toward where the
+        participant will be at contact (``barriers.contact_rows``), so racing ahead of someone
         overtaking counts as closing in, not as retreat. In a pinch (someone walking at the robot
         from one side, a wall or another person on the other) the released command then stops
         rather than backing into the other side: a contact with a robot that is not closing in is
@@ -232,14 +233,14 @@ class CbfQpFilter(SafetyFilter):
         factor = self.params.release_no_approach_factor
         if factor <= 0.0:
             return qp
-        Gc = qp.G if qp.G_contact is None else qp.G_contact
+        Gc = qp.G if qp.contact_rows is None else qp.contact_rows()
         moved = np.any(Gc != qp.G, axis=1)
         extra = (qp.g > 0.0) | moved  # rows that get a separate no-approach row
         rho = np.where(extra, qp.rho, qp.rho * (1.0 + factor))
         return dataclasses.replace(qp, G=np.concatenate([qp.G, Gc[extra]]),
                                    g=np.concatenate([qp.g, np.minimum(qp.g[extra], 0.0)]),
                                    rho=np.concatenate([rho, qp.rho[extra] * factor]),
-                                   slots=np.concatenate([qp.slots, qp.slots[extra]]), G_contact=None)
+                                   slots=np.concatenate([qp.slots, qp.slots[extra]]), contact_rows=None)
 
     def _osqp(self, qp: FilterQp, accept: Any) -> tuple[Solution, str]:
         """OSQP's two stages (``jppd_cbf.problem``), iteration-capped, every answer re-checked."""
@@ -315,13 +316,16 @@ class CbfQpFilter(SafetyFilter):
             unexplained = bar.select_scan(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
                                           p.scan_range, p.scan_obstacles, p.scan_explained, p.scan_accel,
                                           p.scan_separation, p.scan_speed)
-        rows = bar.barrier_rows(ref, J, bar.concat(people, static, unexplained), r_ref, p.margin, p.alpha, dt,
+        obstacles = bar.concat(people, static, unexplained)
+        rows = bar.barrier_rows(ref, J, obstacles, r_ref, p.margin, p.alpha, dt,
                                 p.brake_decel_fraction * limits.max_accel, p.velocity_sigmas, p.robust_cbf,
-                                p.contact_horizon, p.credit_opening)
+                                credit_opening=p.credit_opening)
+        contact = (functools.partial(bar.contact_rows, ref, J, obstacles, r_ref, p.margin, p.contact_horizon)
+                   if p.contact_horizon > 0.0 else None)  # only the soft stage needs them
         slots = np.concatenate([np.arange(people.count), p.max_participants + np.arange(static.count),
                                 p.max_participants + p.max_static + np.arange(unexplained.count)]).astype(int)
         qp = FilterQp(u_nom=u_nom, W=W, rho=self.slot_weights[slots], slots=slots, G=rows.G, g=rows.g, H=hard.H,
-                      lower=hard.lower, upper=hard.upper, box_lo=box_lo, box_hi=box_hi, G_contact=rows.G_contact)
+                      lower=hard.lower, upper=hard.upper, box_lo=box_lo, box_hi=box_hi, contact_rows=contact)
         finite_lower = qp.lower[np.isfinite(qp.lower)]
         data = np.concatenate([qp.u_nom, qp.G.ravel(), qp.g, qp.H.ravel(), qp.upper, finite_lower])
         # NaN, inf, or magnitudes no base reaches (1e308 overflows OSQP's data checks, which then

@@ -62,6 +62,8 @@ def polygon_normals(first_vertex_angle: float) -> np.ndarray:
 
 
 _SPEED_NORMALS = polygon_normals(0.0)
+_NO_LOWER = np.full(2 * SIDES, -np.inf)  # the holonomic rows are one-sided (shared: read-only)
+_NO_LOWER.flags.writeable = False
 
 
 def holonomic_hard_set(v_now: np.ndarray, limits: RobotLimits, dt: float) -> HardSet:
@@ -80,7 +82,7 @@ def holonomic_hard_set(v_now: np.ndarray, limits: RobotLimits, dt: float) -> Har
     accel_bound = limits.max_accel * dt * _COS + accel_normals @ v_now
     H = np.concatenate([_SPEED_NORMALS, accel_normals])
     upper = np.concatenate([speed_bound, accel_bound])
-    return HardSet(H, np.full(2 * SIDES, -np.inf), upper, brake)
+    return HardSet(H, _NO_LOWER, upper, brake)
 
 
 def unicycle_hard_set(v_now: float, limits: RobotLimits, dt: float, max_reverse_speed: float) -> HardSet:

@@ -28,6 +28,7 @@ OSQP form above (``jppd_cbf.osqp_backend``) is the fallback and the ``solver: os
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,7 +49,8 @@ class FilterQp:
     upper: np.ndarray  # (M,)
     box_lo: np.ndarray | None = None  # (2,) a box holding the hard set (the cycle's reachable decisions)
     box_hi: np.ndarray | None = None  # (2,)
-    G_contact: np.ndarray | None = None  # (B, 2) rows' directions at contact (release priority; None: G)
+    # () -> (B, 2) the rows' directions at contact (release priority; None: G), computed on demand
+    contact_rows: Callable[[], np.ndarray] | None = None
 
     @property
     def barriers(self) -> int:
@@ -69,10 +71,10 @@ class Check:
 def check(qp: FilterQp, u: np.ndarray, tol: float = 1e-6) -> Check:
     """Evaluate every row of ``qp`` at ``u`` (2,) in float64 (independent of the solver's residuals)."""
     u = np.asarray(u, dtype=np.float64)
-    finite = bool(np.all(np.isfinite(u)))
+    finite = bool(np.isfinite(u).all())
     Hu = qp.H @ u
     excess = np.maximum(qp.lower - Hu, Hu - qp.upper)  # lower = -inf gives -inf, not NaN
-    hard = float(np.max(excess)) if len(excess) else -np.inf
+    hard = float(excess.max()) if len(excess) else -np.inf
     slack_need = qp.g - qp.G @ u
     viol = np.maximum(slack_need, 0.0)
     return Check(
@@ -80,7 +82,7 @@ def check(qp: FilterQp, u: np.ndarray, tol: float = 1e-6) -> Check:
         barrier_violation=viol,
         hard_active=int(np.count_nonzero(excess >= -tol)),
         barrier_active=slack_need >= -tol,
-        finite=finite and bool(np.all(np.isfinite(viol))),
+        finite=finite and bool(np.isfinite(viol).all()),
     )
 
 

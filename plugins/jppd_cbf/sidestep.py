@@ -41,7 +41,7 @@ def sidestep(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, r
         return shift
     q = np.asarray(positions, dtype=np.float64)
     w = np.asarray(velocities, dtype=np.float64)
-    speed = np.linalg.norm(w, axis=1)
+    speed = np.sqrt(w[:, 0] ** 2 + w[:, 1] ** 2)  # np.linalg.norm(w, axis=1) without its overhead
     moving = speed >= MIN_SPEED
     e = w / np.where(moving, speed, 1.0)[:, None]
     along = -np.einsum("ij,ij->i", q, e)  # robot's distance ahead of j along j's heading [m]
