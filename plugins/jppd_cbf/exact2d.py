@@ -8,7 +8,9 @@ one of finitely many candidates, and both stages are solved exactly by enumerati
   intersection of two rows' lines. At least one active row is violated by ``u_nom`` (KKT:
   ``W (u* - u_nom) = sum_i lambda_i A_i`` with ``lambda >= 0`` over the active rows, so
   ``sum_i lambda_i (A_i u_nom - b_i) = -(u* - u_nom)^T W (u* - u_nom) < 0``), so only the lines
-  ``u_nom`` violates give projections, and only pairs with one of them give vertices. Every
+  ``u_nom`` violates give projections, and only pairs with one of them give vertices. A feasible
+  projection onto a line ``u_nom`` violates is the optimum (the nearest point of that line's
+  half-plane, which holds the feasible set), so the vertices are only formed when none is. Every
   candidate is checked against every row; the feasible one with the least objective is the
   optimum (any feasible point costs at least the optimum, and the optimum is a candidate). No
   feasible candidate: the rows have no common point (``"primal infeasible"``, the soft stage
@@ -110,8 +112,13 @@ def solve_hard(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray) -> Solution
     Al, bl = A[live], b[live]
     violated = Al @ qp.u_nom < bl  # by the nominal: one of them is active at the optimum (docstring)
     Minv = np.diag(1.0 / qp.W)[None]
-    cands = np.concatenate([qp.u_nom[None], _projections(qp.u_nom[None], Minv, Al[violated], bl[violated])[0],
-                            _vertices(Al, bl, violated)])
+    projections = _projections(qp.u_nom[None], Minv, Al[violated], bl[violated])[0]
+    ok = _feasible(projections, A, b)
+    if np.any(ok):  # a feasible projection onto a violated line is the optimum (docstring): no vertices
+        pts = projections[ok]
+        cost = np.sum(qp.W * (pts - qp.u_nom) ** 2, axis=1)
+        return Solution(SOLVED, pts[int(np.argmin(cost))].copy(), empty, 0, False)
+    cands = np.concatenate([qp.u_nom[None], projections, _vertices(Al, bl, violated)])
     ok = _feasible(cands, A, b)
     if not np.any(ok):
         return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
