@@ -14,6 +14,13 @@ it separates the filter's own work from CPU contention on a shared machine); the
 ``--warmup`` cycles are not timed. ``--params`` passes filter parameters (JSON).
 
     python benchmarks/filter_latency.py            # --cycles 5000 --warmup 100 --seed 0 --kinematics holonomic,unicycle
+
+``--closed-loop N`` measures a campaign instead: N closed-loop episodes of each shared-space
+family (blind_corner, corridor_bottleneck, plaza_crossing; their own maps, 450-beam LiDAR and
+participants), ``orca`` with the ``kalman`` tracker and ``cbf_qp``, on tuning seeds (suite seed
+``--suite-seed``, default 10: episode seeds 2000 and up), every cycle's ``filter`` latency:
+
+    python benchmarks/filter_latency.py --closed-loop 20
 """
 
 from __future__ import annotations
@@ -117,6 +124,39 @@ def campaign(kinematics: str, cycles: int, warmup: int, seed: int, participants:
             "exact_fallbacks": int(filt.counters.get("exact_fallbacks", 0))}
 
 
+FAMILIES = ("blind_corner", "corridor_bottleneck", "plaza_crossing")
+
+
+def closed_loop(episodes: int, suite_seed: int, params: dict) -> None:
+    """Filter latency [ms] of every cycle of ``episodes`` closed-loop episodes per family."""
+    from pathlib import Path
+
+    from jppd_core.config import ComponentSpec
+    from jppd_core.loop import build_stack
+    from jppd_core.registry import Registry
+    from jppd_core.runner import run_episodes
+    from jppd_core.scenario_loading import load_scenario
+
+    assert suite_seed >= 5, "evaluation episode seeds are 0-999: tune and measure on suite seeds >= 5"
+    registry, pooled = Registry.load(), []
+    for family in FAMILIES:
+        scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / f"{family}.yaml")
+        overrides = {"planner": ComponentSpec(type="orca"), "tracker": ComponentSpec(type="kalman"),
+                     "safety_filter": ComponentSpec(type="cbf_qp", params=params)}
+        t0 = time.perf_counter()
+        result = run_episodes(scenario, build_stack(scenario, registry, overrides=overrides), episodes,
+                              seed=suite_seed, keep_histories=True)
+        ms = np.concatenate([np.asarray(h.latencies["filter"], dtype=float) for h in result.histories]) * 1e3
+        ms = ms[np.isfinite(ms)]
+        pooled.append(ms)
+        print(f"{family}: {episodes} episodes, {len(ms)} cycles, filter median {np.median(ms):.3f} ms, "
+              f"p95 {np.percentile(ms, 95):.3f} ms, p99 {np.percentile(ms, 99):.3f} ms, max {ms.max():.3f} ms "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    ms = np.concatenate(pooled)
+    print(f"all families: {len(ms)} cycles, filter median {np.median(ms):.3f} ms, p95 {np.percentile(ms, 95):.3f} ms, "
+          f"p99 {np.percentile(ms, 99):.3f} ms, max {ms.max():.3f} ms")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=5000)
@@ -125,9 +165,15 @@ def main() -> None:
     ap.add_argument("--kinematics", default="holonomic,unicycle")
     ap.add_argument("--untracked", type=int, default=2, help="participants seen by the LiDAR but not tracked")
     ap.add_argument("--params", default="{}", help='filter parameters as JSON, e.g. \'{"solver": "osqp"}\'')
+    ap.add_argument("--closed-loop", type=int, default=0, metavar="N",
+                    help="instead: N closed-loop episodes per shared-space family (orca, kalman, cbf_qp)")
+    ap.add_argument("--suite-seed", type=int, default=10, help="--closed-loop: suite seed (10: episode seeds 2000+)")
     args = ap.parse_args()
     params = json.loads(args.params)
     print(f"load average {os.getloadavg()[0]:.2f}")
+    if args.closed_loop:
+        closed_loop(args.closed_loop, args.suite_seed, params)
+        return
     for kin in args.kinematics.split(","):
         t0 = time.perf_counter()
         r = campaign(kin, args.cycles, args.warmup, args.seed, params=params, untracked=args.untracked)

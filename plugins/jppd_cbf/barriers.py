@@ -195,10 +195,21 @@ def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray,
     gaps = np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) - r_ref  # hypot: far less overhead than norm
     near = gaps <= max_range  # False for NaN too
     pts, gaps = pts[near], gaps[near]  # the distance tests below only for the few nearby returns
+    if len(pts) == 0:
+        return pts, gaps
+    # a surface farther than this from p explains no nearby return (triangle inequality; the 1e-6
+    # keeps rounding out of it): in a corridor most walls are, and the test is per point and surface
+    reach = r_ref + max_range + explained + 1e-6
+    if len(segments):
+        segments = segments[_norms(closest_points_on_segments(p, segments) - p) <= reach]
+    if len(discs):
+        discs = discs[_norms(discs[:, :2] - p) - discs[:, 2] <= reach]
     keep = ~(_surface_distance(pts, segments, discs) <= explained)
-    if len(track_radii) and len(pts):
-        to_tracks = np.hypot(pts[:, 0:1] - track_positions[:, 0], pts[:, 1:2] - track_positions[:, 1]) - track_radii
-        keep &= ~(to_tracks <= explained).any(axis=1)
+    left = np.flatnonzero(keep)  # the tracks are tested on what no surface explains
+    if len(track_radii) and len(left):
+        q = pts[left]
+        to_tracks = np.hypot(q[:, 0:1] - track_positions[:, 0], q[:, 1:2] - track_positions[:, 1]) - track_radii
+        keep[left] = ~(to_tracks <= explained).any(axis=1)
     return pts[keep], gaps[keep]
 
 
