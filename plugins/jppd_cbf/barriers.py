@@ -123,7 +123,7 @@ def _static_labels(segments: int, discs: int) -> tuple[str, ...]:
 
 def _nearest(gaps: np.ndarray, keep: np.ndarray, cap: int) -> np.ndarray:
     """Indices of the ``cap`` smallest gaps among ``keep`` (stable, so ties keep input order)."""
-    idx = np.flatnonzero(keep)
+    idx = keep.nonzero()[0]
     if len(idx) > cap:
         idx = idx[np.argsort(gaps[idx], kind="stable")[:cap]]
     return np.sort(idx)
@@ -146,15 +146,19 @@ def select_participants(p: np.ndarray, positions: np.ndarray, velocities: np.nda
 
 
 def select_static(p: np.ndarray, segments: np.ndarray, discs: np.ndarray, r_ref: float, max_range: float,
-                  cap: int) -> Obstacles:
-    """Static segments (S, 2, 2) [m] (closest points) and disc props (D, 3) [m] near ``p`` (2,) [m]."""
+                  cap: int, closest: np.ndarray | None = None) -> Obstacles:
+    """Static segments (S, 2, 2) [m] (closest points) and disc props (D, 3) [m] near ``p`` (2,) [m].
+
+    ``closest`` (S, 2) [m]: ``closest_points_on_segments(p, segments)`` where already computed."""
     if cap == 0:
         return Obstacles.empty()
+    if len(segments):
+        closest = closest_points_on_segments(p, segments) if closest is None else closest
     if len(segments) and len(discs):
-        c = np.concatenate([closest_points_on_segments(p, segments), discs[:, :2]])
+        c = np.concatenate([closest, discs[:, :2]])
         r = np.concatenate([np.zeros(len(segments)), discs[:, 2]])
     elif len(segments):
-        c, r = closest_points_on_segments(p, segments), np.zeros(len(segments))
+        c, r = closest, np.zeros(len(segments))
     elif len(discs):
         c, r = discs[:, :2], discs[:, 2]
     else:
@@ -187,10 +191,10 @@ def _surface_distance(points: np.ndarray, segments: np.ndarray, discs: np.ndarra
 
 def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray, discs: np.ndarray,
                         track_positions: np.ndarray, track_radii: np.ndarray, r_ref: float, max_range: float,
-                        explained: float) -> tuple[np.ndarray, np.ndarray]:
+                        explained: float, closest: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """(points (U, 2) [m], gaps (U,) [m]): the LiDAR returns (P, 2) within ``max_range`` (gap to the
     robot's barrier radius) that neither a static surface nor a tracked participant's disc explains
-    (none of them within ``explained`` [m])."""
+    (none of them within ``explained`` [m]). ``closest`` as in ``select_static``."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     gaps = np.hypot(pts[:, 0] - p[0], pts[:, 1] - p[1]) - r_ref  # hypot: far less overhead than norm
     near = gaps <= max_range  # False for NaN too
@@ -201,11 +205,12 @@ def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray,
     # keeps rounding out of it): in a corridor most walls are, and the test is per point and surface
     reach = r_ref + max_range + explained + 1e-6
     if len(segments):
-        segments = segments[_norms(closest_points_on_segments(p, segments) - p) <= reach]
+        closest = closest_points_on_segments(p, segments) if closest is None else closest
+        segments = segments[_norms(closest - p) <= reach]
     if len(discs):
         discs = discs[_norms(discs[:, :2] - p) - discs[:, 2] <= reach]
     keep = ~(_surface_distance(pts, segments, discs) <= explained)
-    left = np.flatnonzero(keep)  # the tracks are tested on what no surface explains
+    left = keep.nonzero()[0]  # the tracks are tested on what no surface explains
     if len(track_radii) and len(left):
         q = pts[left]
         to_tracks = np.hypot(q[:, 0:1] - track_positions[:, 0], q[:, 1:2] - track_positions[:, 1]) - track_radii
@@ -376,7 +381,7 @@ def contact_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
     diff, dist, R, _, _, grad, tracked = _geometry(p, obstacles, r_ref, margin)
     gap = dist - R
     tau = np.where((tracked > 0.0) & (gap > 0.0), np.minimum(gap / np.maximum(tracked, 1e-9), contact_horizon), 0.0)
-    if not np.any(tau > 0.0):
+    if not (tau > 0.0).any():
         return grad @ J
     ahead = diff - tau[:, None] * obstacles.velocities
     far = _norms(ahead)

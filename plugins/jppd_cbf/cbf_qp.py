@@ -150,10 +150,10 @@ class CbfQpFilter(SafetyFilter):
         at_nominal = check(qp, u_nom, TOL)
         # the target differs from the nominal only by a sidestep (jppd_cbf.sidestep)
         raw = self._decision(nominal)
-        stepping = bool(np.any(u_nom != raw))
+        stepping = bool((u_nom != raw).any())
         if stepping:
             self.counters["sidesteps"] += 1
-        if nominal_ok and at_nominal.hard_violation <= 0.0 and not np.any(at_nominal.barrier_violation > 0.0):
+        if nominal_ok and at_nominal.hard_violation <= 0.0 and not (at_nominal.barrier_violation > 0.0).any():
             status = "corrected" if stepping else "pass"
             self.counters[status] += 1
             correction = float(np.linalg.norm(u_nom - raw))
@@ -260,9 +260,9 @@ class CbfQpFilter(SafetyFilter):
     def _accepted(sol: Solution, result: Check) -> bool:
         """The float64 re-check (``result``, of ``sol.u``): finite, every hard row within 1e-6, and each
         barrier's violation no larger than the slack the solver reported (0 in the hard stage)."""
-        return (result.finite and bool(np.all(np.isfinite(sol.s))) and result.hard_violation <= TOL
-                and bool(np.all(result.barrier_violation <= np.maximum(sol.s, 0.0) + TOL))
-                and bool(np.all(sol.s >= -TOL)))
+        return (result.finite and bool(np.isfinite(sol.s).all()) and result.hard_violation <= TOL
+                and bool((result.barrier_violation <= np.maximum(sol.s, 0.0) + TOL).all())
+                and bool((sol.s >= -TOL).all()))
 
     def build_qp(self, request: FilterInput) -> tuple[FilterQp | None, tuple[str, ...]]:
         """This cycle's QP and its barrier labels, or ``(None, ())`` when an input is not finite."""
@@ -305,13 +305,14 @@ class CbfQpFilter(SafetyFilter):
             return None, ()
         people = bar.select_participants(ref, tracks.positions, tracks.velocities, tracks.radii, tracks.ids, r_ref,
                                          p.participant_range, p.max_participants, accel, cov)
-        static = bar.select_static(ref, segments, discs, r_ref, p.segment_range, p.max_static)
+        closest = bar.closest_points_on_segments(ref, segments)  # (S, 2) for the walls' rows and the scan's test
+        static = bar.select_static(ref, segments, discs, r_ref, p.segment_range, p.max_static, closest)
         scan = request.observation.scan
         points = scan.points() if scan is not None and p.scan_obstacles else np.zeros((0, 2))
         if not np.isfinite(points).all():
             return None, ()
         if p.scan_velocity and p.scan_obstacles and scan is not None:
-            unexplained = self._moving_scan(request, ref, points, segments, discs, tracks, r_ref)
+            unexplained = self._moving_scan(request, ref, points, segments, discs, tracks, r_ref, closest)
         else:
             unexplained = bar.select_scan(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
                                           p.scan_range, p.scan_obstacles, p.scan_explained, p.scan_accel,
@@ -348,7 +349,7 @@ class CbfQpFilter(SafetyFilter):
                         p.sidestep_min_closing)
 
     def _moving_scan(self, request: FilterInput, ref: np.ndarray, points: np.ndarray, segments: np.ndarray,
-                     discs: np.ndarray, tracks: Any, r_ref: float) -> bar.Obstacles:
+                     discs: np.ndarray, tracks: Any, r_ref: float, closest: np.ndarray) -> bar.Obstacles:
         """The unexplained returns with closing speeds estimated against the previous scan's (``scan_velocity``).
 
         Kept between cycles in the world frame; a previous scan more than ``MAX_SCAN_GAP`` old, or
@@ -357,7 +358,7 @@ class CbfQpFilter(SafetyFilter):
         p = self.params
         frame, stamp = request.observation.frame, float(request.observation.scan.stamp)
         pts, gaps = bar.unexplained_returns(ref, points, segments, discs, tracks.positions, tracks.radii, r_ref,
-                                            p.scan_range, p.scan_explained)
+                                            p.scan_range, p.scan_explained, closest)
         closing = None
         if self.previous_scan is not None:
             before, then = self.previous_scan
@@ -397,8 +398,8 @@ class CbfQpFilter(SafetyFilter):
 
     def _diagnostics(self, qp: FilterQp, labels: tuple[str, ...], u: np.ndarray, result: Any, status: str,
                      iterations: int, polished: bool, correction: float) -> dict[str, Any]:
-        active = [labels[j] for j in np.flatnonzero(result.barrier_active)]
-        slacks = {labels[j]: float(result.barrier_violation[j]) for j in np.flatnonzero(result.barrier_violation > TOL)}
+        active = [labels[j] for j in result.barrier_active.nonzero()[0]]
+        slacks = {labels[j]: float(result.barrier_violation[j]) for j in (result.barrier_violation > TOL).nonzero()[0]}
         return {"correction_norm": correction, "active_constraints": int(result.hard_active + len(active)),
                 "active_barriers": active, "slack": float(np.max(result.barrier_violation, initial=0.0)),
                 "slacks": slacks, "solver_status": status, "barrier_rows": qp.barriers, "iterations": iterations,

@@ -95,8 +95,8 @@ def _projections(c: np.ndarray, Minv: np.ndarray, A: np.ndarray, b: np.ndarray) 
 
 
 def _feasible(points: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ok = np.all(np.isfinite(points), axis=1)
-    return ok & np.all(points @ A.T >= b[None] - FEAS_TOL, axis=1)
+    ok = np.isfinite(points).all(axis=1)
+    return ok & (points @ A.T >= b[None] - FEAS_TOL).all(axis=1)
 
 
 def solve_hard(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray) -> Solution:
@@ -106,7 +106,7 @@ def solve_hard(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray) -> Solution
     centre, half = 0.5 * (box_lo + box_hi), 0.5 * (box_hi - box_lo)
     lo, hi = _range_on_box(A, centre, half)
     empty = np.zeros(qp.barriers)
-    if np.any(hi < b - FEAS_TOL):  # a row fails on the whole box, which holds the hard set
+    if (hi < b - FEAS_TOL).any():  # a row fails on the whole box, which holds the hard set
         return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
     live = lo <= b + FEAS_TOL  # rows that can be active somewhere in the box
     Al, bl = A[live], b[live]
@@ -114,13 +114,13 @@ def solve_hard(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray) -> Solution
     Minv = np.diag(1.0 / qp.W)[None]
     projections = _projections(qp.u_nom[None], Minv, Al[violated], bl[violated])[0]
     ok = _feasible(projections, A, b)
-    if np.any(ok):  # a feasible projection onto a violated line is the optimum (docstring): no vertices
+    if ok.any():  # a feasible projection onto a violated line is the optimum (docstring): no vertices
         pts = projections[ok]
         cost = np.sum(qp.W * (pts - qp.u_nom) ** 2, axis=1)
         return Solution(SOLVED, pts[int(np.argmin(cost))].copy(), empty, 0, False)
     cands = np.concatenate([qp.u_nom[None], projections, _vertices(Al, bl, violated)])
     ok = _feasible(cands, A, b)
-    if not np.any(ok):
+    if not ok.any():
         return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
     pts = cands[ok]
     cost = np.sum(qp.W * (pts - qp.u_nom) ** 2, axis=1)
@@ -142,7 +142,7 @@ def solve_soft(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray, max_branchi
     lo_b, hi_b = _range_on_box(qp.G, centre, half)
     always = hi_b < qp.g  # violated on the whole box
     cross = ~always & (lo_b < qp.g)  # its line crosses the box
-    K = np.flatnonzero(cross)
+    K = cross.nonzero()[0]
     if len(K) > max_branching:
         return None
     lines_A = np.concatenate([Ah[lo_h <= bh + FEAS_TOL], qp.G[K]])
@@ -160,7 +160,7 @@ def solve_soft(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray, max_branchi
     cands = np.concatenate([c, _projections(c, Minv, lines_A, lines_b).reshape(-1, 2),
                             _vertices(lines_A, lines_b)])
     ok = _feasible(cands, Ah, bh)
-    if not np.any(ok):
+    if not ok.any():
         return None  # cannot happen for a hard set holding braking; leave it to OSQP
     pts = cands[ok]
     best = pts[int(np.argmin(soft_objective(qp, pts)))].copy()

@@ -53,9 +53,9 @@ def sidestep(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, r
     time = np.maximum(along - reach, 0.0) / np.maximum(closing, min_closing)
     qualifies = (moving & (along > 0.0) & (with_them > 0.0) & (closing >= min_closing)
                  & (np.abs(lateral) < wide) & (time <= horizon))
-    if not np.any(qualifies):
+    if not qualifies.any():
         return shift
-    j = int(np.flatnonzero(qualifies)[np.argmin(time[qualifies])])
+    j = int(qualifies.nonzero()[0][np.argmin(time[qualifies])])
     side = 1.0 if lateral[j] > 0.0 else -1.0
     normal = side * np.array([-e[j, 1], e[j, 0]])  # unit, away from j's path
     wanted = min(gain * (wide[j] - abs(lateral[j])), max_speed)
