@@ -228,8 +228,8 @@ def scan_closing_speeds(p: np.ndarray, points: np.ndarray, previous: np.ndarray,
     """
     if len(points) == 0 or len(previous) == 0 or not dt > 0:
         return np.zeros(len(points))
-    d = points[:, None] - previous[None]
-    nearest = np.argmin(d[..., 0] ** 2 + d[..., 1] ** 2, axis=1)
+    dx, dy = points[:, 0:1] - previous[:, 0], points[:, 1:2] - previous[:, 1]  # (U, Q): no (U, Q, 2) temporaries
+    nearest = np.argmin(dx**2 + dy**2, axis=1)
     step = points - previous[nearest]
     to_p = p - points
     norm = np.maximum(np.hypot(to_p[:, 0], to_p[:, 1]), 1e-9)
