@@ -33,14 +33,22 @@ FAMILIES = ("blind_corner", "plaza_crossing", "corridor_bottleneck")
 MIN_SUITE_SEED = 5  # episode seeds 200 s + e: suite seed 5 starts at 1000 (EVALUATION.md)
 
 
-def _variants(specs: list[str]) -> dict[str, dict[str, Any]]:
+def _variants(specs: list[str]) -> tuple[dict[str, dict[str, Any]], list[str]]:
+    """The variants (``default`` first) and one line per malformed ``--variant``."""
     out: dict[str, dict[str, Any]] = {"default": {}}
+    problems = []
     for spec in specs:
-        name, sep, params = spec.partition("=")
-        if not sep or not name or name == "default":
-            raise SystemExit(f"--variant {spec!r}: expected NAME='{{json params}}' with NAME other than default")
-        out[name] = json.loads(params)
-    return out
+        name, sep, text = spec.partition("=")
+        try:
+            params = json.loads(text) if sep else None
+        except json.JSONDecodeError:
+            params = None
+        if not name or name in out or not isinstance(params, dict):
+            problems.append(f"--variant {spec!r}: expected NAME='{{\"key\": value}}' (a JSON object), "
+                            "NAME new and not default")
+            continue
+        out[name] = params
+    return out, problems
 
 
 def run(planner: str, variants: dict[str, dict[str, Any]], episodes: int, suite_seed: int, out: Path) -> None:
@@ -91,7 +99,8 @@ def report(path: Path) -> None:
     for r in _records(path):
         by[r["variant"]][(r["family"], r["episode"])] = r
     if "default" not in by:
-        raise SystemExit(f"{path}: no episodes of the variant default")
+        print(f"{path}: no episodes of the variant default", file=sys.stderr)
+        raise SystemExit(2)
     keys = sorted(set.intersection(*(set(v) for v in by.values())))
     print(f"{path}: {len(keys)} episodes played by every variant "
           f"({dict(collections.Counter(k[0] for k in keys))})\n")
@@ -136,7 +145,14 @@ def main() -> int:
         print(f"--suite-seed: {args.suite_seed} gives evaluation episode seeds (0-999); use {MIN_SUITE_SEED} or more",
               file=sys.stderr)
         return 2
-    run(args.planner, _variants(args.variant), args.episodes, args.suite_seed, args.out)
+    variants, problems = _variants(args.variant)
+    for line in problems[:5]:
+        print(line, file=sys.stderr)
+    if len(problems) > 5:
+        print(f"and {len(problems) - 5} more", file=sys.stderr)
+    if problems:
+        return 2
+    run(args.planner, variants, args.episodes, args.suite_seed, args.out)
     report(args.out)
     return 0
 
