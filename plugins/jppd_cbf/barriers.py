@@ -111,7 +111,7 @@ def closest_points_on_segments(p: np.ndarray, segments: np.ndarray) -> np.ndarra
     return a + t[:, None] * e
 
 
-def _norms(v: np.ndarray) -> np.ndarray:
+def row_norms(v: np.ndarray) -> np.ndarray:
     """(B,) row norms of ``v`` (B, 2): ``np.linalg.norm(v, axis=1)``, bit for bit, without its overhead."""
     return np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
 
@@ -139,7 +139,7 @@ def select_participants(p: np.ndarray, positions: np.ndarray, velocities: np.nda
     """
     if len(radii) == 0 or cap == 0:
         return Obstacles.empty()
-    gaps = _norms(positions - p[None]) - radii - r_ref
+    gaps = row_norms(positions - p[None]) - radii - r_ref
     idx = _nearest(gaps, gaps <= max_range, cap)
     return Obstacles(positions[idx], velocities[idx], radii[idx], tuple(f"track:{int(ids[i])}" for i in idx),
                      None if accel is None else accel[idx], None if velocity_cov is None else velocity_cov[idx])
@@ -164,7 +164,7 @@ def select_static(p: np.ndarray, segments: np.ndarray, discs: np.ndarray, r_ref:
     else:
         return Obstacles.empty()
     labels = _static_labels(len(segments), len(discs))
-    gaps = _norms(c - p[None]) - r - r_ref
+    gaps = row_norms(c - p[None]) - r - r_ref
     idx = _nearest(gaps, gaps <= max_range, cap)
     return Obstacles(c[idx], np.zeros((len(idx), 2)), r[idx], tuple(labels[i] for i in idx))
 
@@ -206,9 +206,9 @@ def unexplained_returns(p: np.ndarray, points: np.ndarray, segments: np.ndarray,
     reach = r_ref + max_range + explained + 1e-6
     if len(segments):
         closest = closest_points_on_segments(p, segments) if closest is None else closest
-        segments = segments[_norms(closest - p) <= reach]
+        segments = segments[row_norms(closest - p) <= reach]
     if len(discs):
-        discs = discs[_norms(discs[:, :2] - p) - discs[:, 2] <= reach]
+        discs = discs[row_norms(discs[:, :2] - p) - discs[:, 2] <= reach]
     keep = ~(_surface_distance(pts, segments, discs) <= explained)
     left = keep.nonzero()[0]  # the tracks are tested on what no surface explains
     if len(track_radii) and len(left):
@@ -363,7 +363,7 @@ def _geometry(p: np.ndarray, obstacles: Obstacles, r_ref: float, margin: float) 
     margin, ``ok`` (B,) not coincident, ``scale`` (B,) the row normaliser, ``grad`` (B, 2) unit
     vector obstacle -> p (0 where coincident), ``tracked`` (B,) [m/s] the obstacle's speed toward p."""
     diff = p[None] - obstacles.centres
-    dist = _norms(diff)
+    dist = row_norms(diff)
     R = r_ref + obstacles.radii + margin
     ok = dist >= _COINCIDENT
     scale = np.where(ok, 2.0 * dist, 1.0)
@@ -384,6 +384,6 @@ def contact_rows(p: np.ndarray, J: np.ndarray, obstacles: Obstacles, r_ref: floa
     if not (tau > 0.0).any():
         return grad @ J
     ahead = diff - tau[:, None] * obstacles.velocities
-    far = _norms(ahead)
+    far = row_norms(ahead)
     unit = np.where((far >= _COINCIDENT)[:, None], ahead / np.maximum(far, _COINCIDENT)[:, None], grad)
     return np.where((tau > 0.0)[:, None], unit, grad) @ J

@@ -39,6 +39,7 @@ import functools
 
 import numpy as np
 
+from jppd_cbf.barriers import row_norms
 from jppd_cbf.osqp_backend import PRIMAL_INFEASIBLE, SOLVED, Solution
 from jppd_cbf.problem import FilterQp
 
@@ -74,7 +75,7 @@ def _vertices(A: np.ndarray, b: np.ndarray, among: np.ndarray | None = None) -> 
     if among is not None:
         keep = among[i] | among[j]
         i, j = i[keep], j[keep]
-    norms = np.sqrt(A[:, 0] ** 2 + A[:, 1] ** 2)  # np.linalg.norm(A, axis=1), without its overhead
+    norms = row_norms(A)
     a1, a2 = A[i], A[j]
     det = a1[:, 0] * a2[:, 1] - a1[:, 1] * a2[:, 0]
     ok = np.abs(det) > _PARALLEL * norms[i] * norms[j] + 1e-300
@@ -113,18 +114,23 @@ def solve_hard(qp: FilterQp, box_lo: np.ndarray, box_hi: np.ndarray) -> Solution
     violated = Al @ qp.u_nom < bl  # by the nominal: one of them is active at the optimum (docstring)
     Minv = np.diag(1.0 / qp.W)[None]
     projections = _projections(qp.u_nom[None], Minv, Al[violated], bl[violated])[0]
-    ok = _feasible(projections, A, b)
-    if ok.any():  # a feasible projection onto a violated line is the optimum (docstring): no vertices
-        pts = projections[ok]
-        cost = np.sum(qp.W * (pts - qp.u_nom) ** 2, axis=1)
-        return Solution(SOLVED, pts[int(np.argmin(cost))].copy(), empty, 0, False)
-    cands = np.concatenate([qp.u_nom[None], projections, _vertices(Al, bl, violated)])
+    # a feasible projection onto a violated line is the optimum (docstring): no vertices then; else
+    # the projections are all infeasible and the optimum is the nominal or a vertex
+    best = _cheapest(qp, projections, A, b)
+    if best is None:
+        best = _cheapest(qp, np.concatenate([qp.u_nom[None], _vertices(Al, bl, violated)]), A, b)
+    if best is None:
+        return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
+    return Solution(SOLVED, best, empty, 0, False)
+
+
+def _cheapest(qp: FilterQp, cands: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray | None:
+    """(2,) the feasible candidate (of (P, 2)) nearest ``u_nom`` in the W metric; None if none is."""
     ok = _feasible(cands, A, b)
     if not ok.any():
-        return Solution(PRIMAL_INFEASIBLE, np.full(2, np.nan), empty, 0, False)
+        return None
     pts = cands[ok]
-    cost = np.sum(qp.W * (pts - qp.u_nom) ** 2, axis=1)
-    return Solution(SOLVED, pts[int(np.argmin(cost))].copy(), empty, 0, False)
+    return pts[int(np.argmin(np.sum(qp.W * (pts - qp.u_nom) ** 2, axis=1)))].copy()
 
 
 def soft_objective(qp: FilterQp, points: np.ndarray) -> np.ndarray:

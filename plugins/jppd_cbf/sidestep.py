@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from jppd_cbf.barriers import row_norms
+
 MIN_SPEED = 0.2  # [m/s] slower participants are not overtaking anyone
 
 
@@ -41,7 +43,7 @@ def sidestep(positions: np.ndarray, velocities: np.ndarray, radii: np.ndarray, r
         return shift
     q = np.asarray(positions, dtype=np.float64)
     w = np.asarray(velocities, dtype=np.float64)
-    speed = np.sqrt(w[:, 0] ** 2 + w[:, 1] ** 2)  # np.linalg.norm(w, axis=1) without its overhead
+    speed = row_norms(w)
     moving = speed >= MIN_SPEED
     e = w / np.where(moving, speed, 1.0)[:, None]
     along = -np.einsum("ij,ij->i", q, e)  # robot's distance ahead of j along j's heading [m]
