@@ -6,15 +6,18 @@ same episodes: ``--episodes`` per shared-space family (blind_corner, plaza_cross
 corridor_bottleneck), suite seed ``--suite-seed`` (default 10: episode seeds 2000 and up, never
 evaluation seeds), the scenarios' own stack otherwise. One JSON line per episode is appended to
 ``--out`` as soon as it ends, so a rerun resumes. ``--report`` prints the table of a finished (or
-partial) file: outcome rates, near misses, minimum clearance, hard brakes, and per variant the
+partial) file: outcome rates, near misses, minimum clearance, hard brakes, minADE, and per variant the
 paired differences against ``default`` (exact McNemar p for success and collision, percentile
 bootstrap 95 % intervals of the mean difference for the rest, over the episodes all variants
-have played).
+have played). ``--workers N`` plays N episodes at a time (the records are the same as with one).
 
     python benchmarks/planner_variants.py --planner jppd --episodes 10 \\
         --variant guide_rows_all='{"guide_rows": "all"}' --variant risk_over_own='{"risk_over": "own"}' \\
         --out /tmp/jppd_runs/jppd_variants.jsonl
     python benchmarks/planner_variants.py --out /tmp/jppd_runs/jppd_variants.jsonl --report
+    python benchmarks/planner_variants.py --planner jppd --episodes 10 --workers 2 \\
+        --variant agent_time='{"checkpoint": "jppd_agent_time.pt"}' \\
+        --variant agent_short='{"checkpoint": "jppd_agent_short.pt"}' --out /tmp/jppd_runs/jppd_layouts.jsonl
 """
 
 from __future__ import annotations
@@ -51,7 +54,29 @@ def _variants(specs: list[str]) -> tuple[dict[str, dict[str, Any]], list[str]]:
     return out, problems
 
 
-def run(planner: str, variants: dict[str, dict[str, Any]], episodes: int, suite_seed: int, out: Path) -> None:
+def _unbuildable(planner: str, variants: dict[str, dict[str, Any]]) -> list[str]:
+    """One line per variant whose parameters the planner refuses (checked before anything runs)."""
+    from jppd_core.config import ComponentSpec
+    from jppd_core.errors import UserError
+    from jppd_core.loop import build_stack
+    from jppd_core.registry import Registry
+    from jppd_core.scenario_loading import load_scenario
+
+    registry = Registry.load()
+    sc = load_scenario(REPO / "scenarios" / f"{FAMILIES[0]}.yaml")
+    problems = []
+    for name, params in variants.items():
+        try:
+            build_stack(sc, registry, overrides={"planner": ComponentSpec(type=planner, params=params)})
+        except UserError as exc:
+            problems.append(f"{'--planner ' + planner if name == 'default' else '--variant ' + name}: {exc}")
+            if name == "default":
+                break
+    return problems
+
+
+def _play(job: tuple[str, dict[str, Any], str, int, int, str]) -> dict[str, Any]:
+    """One episode of one variant: the JSON record (run in a worker process)."""
     from jppd_core.config import ComponentSpec
     from jppd_core.loop import ClosedLoop, build_stack
     from jppd_core.registry import Registry
@@ -59,20 +84,37 @@ def run(planner: str, variants: dict[str, dict[str, Any]], episodes: int, suite_
     from jppd_core.scenario_loading import load_scenario
     from jppd_core.streams import episode_seed
 
+    name, params, family, e, suite_seed, planner = job
+    sc = load_scenario(REPO / "scenarios" / f"{family}.yaml")
+    stack = build_stack(sc, Registry.load(), overrides={"planner": ComponentSpec(type=planner, params=params)})
+    history = ClosedLoop(sc, stack).run(episode_seed(suite_seed, e, sc.seeds.episode_stride))
+    return {**episode_record(history, sc, suite_seed, e), "variant": name, "params": params}
+
+
+def run(planner: str, variants: dict[str, dict[str, Any]], episodes: int, suite_seed: int, out: Path,
+        workers: int = 1) -> None:
+    """Play the missing episodes, episode index first (so a partial file is still paired)."""
     done = {(r["variant"], r["family"], r["episode"]) for r in _records(out)}
-    registry = Registry.load()
-    scenarios = {f: load_scenario(REPO / "scenarios" / f"{f}.yaml") for f in FAMILIES}
-    for e in range(episodes):  # episode by episode, so a partial file is still paired
-        for family, sc in scenarios.items():
-            for name, params in variants.items():
-                if (name, family, e) in done:
-                    continue
-                stack = build_stack(sc, registry, overrides={"planner": ComponentSpec(type=planner, params=params)})
-                history = ClosedLoop(sc, stack).run(episode_seed(suite_seed, e, sc.seeds.episode_stride))
-                record = {**episode_record(history, sc, suite_seed, e), "variant": name, "params": params}
-                with out.open("a") as f:
-                    f.write(json.dumps(record) + "\n")
-                print(f"{name} {family} episode {e}: {history.outcome}", flush=True)
+    jobs = [(name, params, family, e, suite_seed, planner)
+            for e in range(episodes) for family in FAMILIES for name, params in variants.items()
+            if (name, family, e) not in done]
+    if workers > 1:
+        import multiprocessing
+
+        pool = multiprocessing.get_context("spawn").Pool(workers)
+        records = pool.imap_unordered(_play, jobs)
+    else:
+        pool, records = None, map(_play, jobs)
+    try:
+        for record in records:  # only this process writes, one whole line per episode
+            with out.open("a") as f:
+                f.write(json.dumps(record) + "\n")
+            print(f"{record['variant']} {record['family']} episode {record['episode']}: "
+                  f"{'success' if record['success'] else 'collision' if record['collision'] else 'timeout'}",
+                  flush=True)
+    finally:
+        if pool is not None:
+            pool.terminate()
 
 
 def _records(path: Path) -> list[dict[str, Any]]:
@@ -85,6 +127,11 @@ def _records(path: Path) -> list[dict[str, Any]]:
         except json.JSONDecodeError:  # a line torn by an interrupted run
             continue
     return rows
+
+
+def _nanmean(xs: list[Any]) -> float:
+    x = np.array([np.nan if v is None else v for v in xs], dtype=float)
+    return float(np.nanmean(x)) if np.isfinite(x).any() else float("nan")
 
 
 def _bootstrap(d: np.ndarray, rng: np.random.Generator, n: int = 4000) -> tuple[float, float]:
@@ -104,13 +151,15 @@ def report(path: Path) -> None:
     keys = sorted(set.intersection(*(set(v) for v in by.values())))
     print(f"{path}: {len(keys)} episodes played by every variant "
           f"({dict(collections.Counter(k[0] for k in keys))})\n")
-    print("| variant | success | collision | timeout | near misses /ep | min clearance m | hard brakes /ep |")
-    print("|---|---|---|---|---|---|---|")
+    print("| variant | success | collision | timeout | near misses /ep | min clearance m | hard brakes /ep "
+          "| minADE m |")
+    print("|---|---|---|---|---|---|---|---|")
     for v, rows in by.items():
         rs = [rows[k] for k in keys]
         print(f"| {v} | {np.mean([r['success'] for r in rs]):.2f} | {np.mean([r['collision'] for r in rs]):.2f} "
               f"| {np.mean([r['timeout'] for r in rs]):.2f} | {np.mean([r['near_misses'] for r in rs]):.2f} "
-              f"| {np.mean([r['min_clearance_m'] for r in rs]):.3f} | {np.mean([r['hard_brakes'] for r in rs]):.2f} |")
+              f"| {np.mean([r['min_clearance_m'] for r in rs]):.3f} | {np.mean([r['hard_brakes'] for r in rs]):.2f} "
+              f"| {_nanmean([r.get('pred_min_ade_m') for r in rs]):.3f} |")
     rng = np.random.default_rng(0)
     print("\nPaired against default (variant minus default):\n")
     for v in by:
@@ -136,6 +185,7 @@ def main() -> int:
     ap.add_argument("--episodes", type=int, default=10, help="per family")
     ap.add_argument("--suite-seed", type=int, default=10)
     ap.add_argument("--out", type=Path, required=True, help="JSON lines, appended (resumable)")
+    ap.add_argument("--workers", type=int, default=1, help="parallel episodes (processes)")
     ap.add_argument("--report", action="store_true", help="only print the table of --out")
     args = ap.parse_args()
     if args.report:
@@ -146,13 +196,15 @@ def main() -> int:
               file=sys.stderr)
         return 2
     variants, problems = _variants(args.variant)
+    if not problems:
+        problems = _unbuildable(args.planner, variants)
     for line in problems[:5]:
         print(line, file=sys.stderr)
     if len(problems) > 5:
         print(f"and {len(problems) - 5} more", file=sys.stderr)
     if problems:
         return 2
-    run(args.planner, variants, args.episodes, args.suite_seed, args.out)
+    run(args.planner, variants, args.episodes, args.suite_seed, args.out, max(1, args.workers))
     report(args.out)
     return 0
 

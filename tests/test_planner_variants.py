@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 _spec = importlib.util.spec_from_file_location("planner_variants", ROOT / "benchmarks" / "planner_variants.py")
 pv = importlib.util.module_from_spec(_spec)
@@ -45,3 +47,24 @@ def test_report_pairs_only_the_episodes_every_variant_played(tmp_path: Path, cap
     assert "| default | 1.00 | 0.00 |" in text and "| close | 0.00 | 1.00 |" in text
     assert "success +0 / -1" in text and "collision +1 / -0" in text
     assert "min_clearance_m -0.200 [-0.200, -0.200]" in text
+
+
+def test_parameters_the_planner_refuses_exit_2_before_any_episode(tmp_path: Path) -> None:
+    out = tmp_path / "v.jsonl"
+    res = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "planner_variants.py"), "--out", str(out),
+                          "--planner", "orca", "--variant", 'fast={"max_speed": 2.0}'], capture_output=True, text=True)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.startswith("--variant fast:") and "max_speed" in res.stderr
+    assert not out.exists()
+
+
+@pytest.mark.slow
+def test_parallel_workers_write_the_same_records_as_one(tmp_path: Path) -> None:
+    def play(name: str, workers: str) -> list[str]:
+        cmd = [sys.executable, str(ROOT / "benchmarks" / "planner_variants.py"), "--planner", "orca", "--episodes", "1",
+               "--variant", 'resp={"responsibility": 0.3}', "--workers", workers, "--out", str(tmp_path / name)]
+        subprocess.run(cmd, check=True, capture_output=True)
+        return sorted(json.dumps(r, sort_keys=True) for r in pv._records(tmp_path / name))
+
+    one, two = play("one.jsonl", "1"), play("two.jsonl", "2")
+    assert len(one) == 2 * len(pv.FAMILIES) and one == two
