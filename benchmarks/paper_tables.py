@@ -470,6 +470,7 @@ def shared_table(run: Run, commands: dict[str, str]) -> list[str]:
                        f"{_f(s.get('near_misses_per_100'), 1)} | {_f(s.get('p5_min_clearance_m'), 3)} | "
                        f"{_f(s.get('blockage_s_mean'), 2)} | {_f(s.get('induced_deviation_m_mean'), 3)} | "
                        f"{_f(s.get('hard_brakes_per_100'), 1)} |")
+        out += filter_activity(run, lab)
         out += ["", (f"Paired against `{run.reference}` (method minus reference, 95 % intervals: Newcombe + exact "
                     f"McNemar p for yes/no outcomes, percentile bootstrap for the rest):"), "",
                 "| method | pairs | success | collision | near misses /100 | min clearance m |", "|" + "---|" * 6]
@@ -485,6 +486,27 @@ def shared_table(run: Run, commands: dict[str, str]) -> list[str]:
                        f"{_boot(pv.get('near_misses'), 1, 100)} | {_boot(pv.get('min_clearance_m'), 3)} |")
         out.append("")
     return out
+
+
+def filter_activity(run: Run, label: str) -> list[str]:
+    """One line per filtered method: the share of control cycles the filter changed the command.
+
+    An intervention is a cycle whose filtered command differs from the nominal by more than the
+    scenario's ``intervention_threshold`` (EVALUATION.md); the unfiltered rows above are the
+    planner's own safety.
+    """
+    lines = []
+    for m in methods_of(run.name, run.protocol):
+        e = run.method(label, m)
+        if "+" not in m or e is None:
+            continue
+        s = e["summary"]
+        steps, n = s.get("steps_total") or 0, s.get("filter_interventions_total") or 0
+        share = f"{100.0 * n / steps:.1f} %" if steps else "n/a"
+        lines.append(f"- `{m}`: the filter changed the command in {share} of control cycles ({n} of {steps}); "
+                     f"infeasible cycles {s.get('filter_infeasible_total', 0)}, filter brakes "
+                     f"{s.get('filter_brakes_total', 0)}.")
+    return ["", "Filter activity:", ""] + lines if lines else []
 
 
 def _sweep_labels(run: Run) -> list[tuple[str, str]]:

@@ -370,3 +370,18 @@ def test_provenance_notes_of_a_run_root_are_carried_into_the_tables(tmp_path):
     md = render(root, tmp_path)
     section = md.split("## Provenance of the runs")[1].split("\n## ")[0]
     assert "Records 0-14 were made by code abc and verified identical." in section
+
+
+def test_filtered_methods_report_the_share_of_cycles_the_filter_changed(tmp_path):
+    root = tmp_path / "runs"
+    full_shared(root, _paired())
+    path = root / "shared" / "summary.json"
+    summary = json.loads(path.read_text())
+    for m, e in summary["families"]["all families"]["methods"].items():
+        e["summary"].update(steps_total=2000, filter_interventions_total=500 if "+" in m else 0,
+                            filter_infeasible_total=7 if "+" in m else 0)
+    path.write_text(json.dumps(summary))
+    section = render(root, tmp_path).split("### all families")[1].split("\n### ")[0]
+    lines = [ln for ln in section.splitlines() if "the filter changed the command" in ln]
+    assert [ln.split("`")[1] for ln in lines] == ["blade_separate+cbf_qp", "jppd+cbf_qp"]
+    assert all("25.0 % of control cycles (500 of 2000); infeasible cycles 7" in ln for ln in lines)
