@@ -8,6 +8,8 @@ Reads the cached training windows of a `jppd data generate` directory (built by 
 (speed < --rest m/s), the share whose robot future stays within --still m of the start, by the
 distance of the nearest participant (centre to centre, m). A JPPD model reproduces these shares:
 where the data holds a robot at rest near people, so does the model (docs/results/jppd.md).
+With a cache that has the rest durations (built by this code), it also counts the windows the
+training option ``drop_stalls_after_s`` (--stall-after) would leave out.
 """
 
 from __future__ import annotations
@@ -40,6 +42,7 @@ def main() -> int:
     ap.add_argument("data", type=Path)
     ap.add_argument("--still", type=float, default=0.1, help="[m] future displacement counted as staying")
     ap.add_argument("--rest", type=float, default=0.05, help="[m/s] start speed counted as at rest")
+    ap.add_argument("--stall-after", type=float, default=3.0, help="[s] drop_stalls_after_s to count")
     args = ap.parse_args()
     files = sorted(args.data.glob("windows-*.npz"), key=lambda p: p.stat().st_size)
     if not files:
@@ -50,6 +53,11 @@ def main() -> int:
     print("nearest participant [m] | windows at rest | share that stays still")
     for label, n, share in inertia_table(w["ego"], w["y0"], w["valid"], w["agent_hist"], args.still, args.rest):
         print(f"{label:>22s} | {n:15d} | {share:.2f}")
+    if "robot_rest_s" in w.files:
+        from jppd_joint.training.dataset import stall_windows
+
+        n = int(stall_windows({k: w[k] for k in ("robot_rest_s", "robot_still")}, args.stall_after).sum())
+        print(f"windows at rest for >= {args.stall_after:g} s that stay still (drop_stalls_after_s): {n}")
     return 0
 
 

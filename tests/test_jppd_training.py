@@ -20,7 +20,7 @@ from jppd_joint.features import FeatureSpec  # noqa: E402
 from jppd_joint.model_config import ModelConfig  # noqa: E402
 from jppd_joint.synthetic import synthetic_episode, write_synthetic_dataset  # noqa: E402
 from jppd_joint.training.config import TrainConfig  # noqa: E402
-from jppd_joint.training.dataset import episode_windows  # noqa: E402
+from jppd_joint.training.dataset import build_windows, episode_windows, rest_durations, stall_windows  # noqa: E402
 from jppd_joint.training.loop import train  # noqa: E402
 
 TINY = {"d_model": 32, "blocks": 2, "heads": 2, "occ_hidden": 32}
@@ -51,6 +51,47 @@ def test_windows_hold_the_recorded_future_in_the_canonical_frame():
     goal_c = w["ego"][t, 5:7]
     assert abs(goal_c[1]) < 1e-6 and goal_c[0] > 0  # the local goal lies on the canonical x-axis
     assert w["valid"][t].sum() == 3 and w["loss_mask"][t, 1:4].all() and not w["loss_mask"][t, 4:].any()
+
+
+def test_rest_durations_count_the_current_wait_only():
+    v = np.array([[0.5, 0], [0.0, 0.01], [0, 0], [0, 0], [0.3, 0], [0, 0]])
+    assert np.allclose(rest_durations(v, 0.1), [0.0, 0.1, 0.2, 0.3, 0.0, 0.1])
+
+
+def _with_a_wait(ep: dict, start: int = 20, end: int = 61) -> dict:
+    """The episode with the robot at rest over cycles start..end-1, then on at 1.5 m/s."""
+    stop = ep["robot_pos"][start].copy()
+    ep["robot_pos"][start:end] = stop
+    ep["robot_pos"][end:] = stop + np.outer(np.arange(1, len(ep["robot_pos"]) - end + 1), [0.15, 0.0])
+    ep["robot_vel"][start:end] = 0.0
+    return ep
+
+
+def test_stall_windows_are_long_waits_that_go_on_and_nothing_else():
+    ep = synthetic_episode(1000, steps=80, participants=2)
+    ep = _with_a_wait(ep)  # a 4 s wait from cycle 20, then on at 1.5 m/s from cycle 61
+    spec = FeatureSpec()
+    w = episode_windows(ep, spec)
+    assert np.isclose(w["robot_rest_s"][25], 0.6) and w["robot_rest_s"][10] == 0.0
+    stall = stall_windows(w, after_s=2.0)
+    t = np.arange(len(stall))
+    # at rest for >= 2 s from cycle 39 (0.1 s at cycle 20); still while the future ends by cycle 60
+    assert np.array_equal(np.flatnonzero(stall), t[(t >= 39) & (t + spec.horizon <= 60)])
+    assert not stall_windows(w, after_s=5.0).any()
+
+
+def test_training_leaves_stall_windows_out_of_the_training_split_only(tmp_path, capsys):
+    data = write_synthetic_dataset(tmp_path / "data", episodes=4)
+    for f in sorted((data / "episodes").glob("*.npz"))[:2]:  # waits in the first (training) episodes
+        with np.load(f) as z:
+            ep = {k: z[k] for k in z.files}
+        np.savez(f, **_with_a_wait(ep))
+    windows = build_windows(data, ModelConfig(**TINY).feature_spec(), quiet=True)
+    n_val = int(round(len(windows["ego"]) * 0.1))
+    n_stall_train = int(stall_windows(windows, 2.0)[: len(windows["ego"]) - n_val].sum())
+    assert n_stall_train > 0
+    train(_cfg(tmp_path, data, steps=2, drop_stalls_after_s=2.0), quiet=False)
+    assert f"({n_val} held out, {n_stall_train} stall windows left out)" in capsys.readouterr().err
 
 
 def test_flow_matching_loss_decreases_and_checkpoint_loads(tmp_path, dataset):

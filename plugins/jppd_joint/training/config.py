@@ -45,6 +45,7 @@ class TrainConfig(BaseModel):
     | seed | 0 | torch / sampling seed |
     | stride | 1 | window stride within an episode |
     | max_episodes | null | use only the first N episodes |
+    | drop_stalls_after_s | null | leave out windows whose robot has been at rest this long [s] and stays still (deadlock waits) |
     | val_fraction | 0.02 | episodes held out for the validation loss |
     | checkpoint_every, log_every | 1000, 50 | steps |
     | threads | 0 | torch intra-op threads (0 = torch default) |
@@ -64,6 +65,7 @@ class TrainConfig(BaseModel):
     seed: int = 0
     stride: int = Field(1, ge=1)
     max_episodes: int | None = Field(None, ge=1)
+    drop_stalls_after_s: float | None = Field(None, gt=0)
     val_fraction: float = Field(0.02, ge=0, lt=1)
     checkpoint_every: int = Field(1000, ge=1)
     log_every: int = Field(50, ge=1)

@@ -4,7 +4,10 @@ A window at cycle t holds the condition (features.build_condition, exactly as at
 the ground-truth tracker: participants the robot detects at t, histories where they were detected)
 and the joint target: rows of displacements from each agent's position at t over steps t+1..t+K,
 in the canonical frame, in metres (normalised by sigma_data only in the training step). The
-``loss_mask`` (A, K) is False for empty slots and for steps after a participant left.
+``loss_mask`` (A, K) is False for empty slots and for steps after a participant left. Beside the
+model's FIELDS each window carries ``robot_rest_s`` (how long the robot has been at rest at t)
+and ``robot_still`` (its future stays within STILL_M), which the training option
+``drop_stalls_after_s`` uses to leave long deadlock waits out.
 
 Windows are built once and cached beside the episodes (``windows-<spec>.npz``).
 """
@@ -24,6 +27,23 @@ FIELDS = ("ego", "agent_hist", "hist_valid", "agent_feat", "valid", "grid", "y0"
 
 
 COLLISION_CUT = 20  # cycles before a collision whose robot futures are not imitated
+REST_SPEED = 0.05  # [m/s] below this the robot counts as at rest (benchmarks/data_inertia.py)
+STILL_M = 0.1  # [m] a future whose end stays this close to the start keeps the robot still
+EXTRA_FIELDS = ("robot_rest_s", "robot_still")
+
+
+def rest_durations(robot_vel: np.ndarray, dt: float) -> np.ndarray:
+    """(T,) [s] how long the robot has been at rest (speed < REST_SPEED) at each cycle; 0 when moving.
+
+    A robot at rest since the first cycle counts from there (the recording shows no earlier motion).
+    """
+    rest = np.linalg.norm(robot_vel, axis=-1) < REST_SPEED
+    run = np.zeros(len(rest))
+    count = 0.0
+    for t, r in enumerate(rest):
+        count = count + dt if r else 0.0
+        run[t] = count
+    return run
 
 
 def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 1,
@@ -40,7 +60,8 @@ def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 
     seen = act & vis
     t_count = rpos.shape[0] - 1 - cut_end
     h, k = spec.history, spec.horizon
-    out: dict[str, list] = {f: [] for f in FIELDS}
+    out: dict[str, list] = {f: [] for f in FIELDS + EXTRA_FIELDS}
+    rest_s = rest_durations(rvel, spec.dt)
     for t in range(0, t_count - k + 1, stride):
         here = np.flatnonzero(seen[t])
         origin = rpos[t]
@@ -71,7 +92,8 @@ def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 
             mask[slot + 1] = act[fut, i]
         for name, val in (("ego", cond.ego), ("agent_hist", cond.agent_hist), ("hist_valid", cond.hist_valid),
                           ("agent_feat", cond.agent_feat), ("valid", cond.valid), ("grid", cond.grid),
-                          ("y0", y0), ("loss_mask", mask)):
+                          ("y0", y0), ("loss_mask", mask), ("robot_rest_s", rest_s[t]),
+                          ("robot_still", bool(np.linalg.norm(y0[0, -1]) < STILL_M))):
             out[name].append(val)
     if not out["ego"]:
         return {}
@@ -111,8 +133,9 @@ def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limi
     cache = data_dir / f"windows-{tag}.npz"
     if cache.is_file():
         with np.load(cache) as z:
-            return {f: z[f] for f in FIELDS}
-    parts: dict[str, list] = {f: [] for f in FIELDS}
+            if all(f in z.files for f in FIELDS + EXTRA_FIELDS):  # an older cache lacks the extras: rebuilt
+                return {f: z[f] for f in FIELDS + EXTRA_FIELDS}
+    parts: dict[str, list] = {f: [] for f in FIELDS + EXTRA_FIELDS}
     for j, (f, collided) in enumerate(files):
         with np.load(f) as z:
             w = episode_windows({k: z[k] for k in z.files}, spec, stride, COLLISION_CUT if collided else 0)
@@ -127,6 +150,15 @@ def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limi
     np.savez(tmp, **data)
     os.replace(tmp, cache)
     return data
+
+
+def stall_windows(windows: dict[str, np.ndarray], after_s: float) -> np.ndarray:
+    """(W,) bool: windows whose robot has been at rest for at least ``after_s`` and stays still.
+
+    These are the long waits of a deadlock (the privileged expert's in the corridor); the first
+    ``after_s`` of every wait, and the window in which a wait ends, stay in the data.
+    """
+    return (windows["robot_rest_s"] >= after_s - 1e-9) & windows["robot_still"]
 
 
 def sigma_data(windows: dict[str, np.ndarray]) -> float:

@@ -23,7 +23,7 @@ import torch
 from jppd_joint.checkpoint import JointModel, save_checkpoint
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.config import TrainConfig
-from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data
+from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stall_windows
 from jppd_joint.training.losses import LossWeights, joint_loss
 
 
@@ -72,6 +72,10 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     work.mkdir(parents=True, exist_ok=True)
     windows = build_windows(cfg.data, cfg.model.feature_spec(), cfg.stride, cfg.max_episodes, quiet=quiet or rank > 0)
     train_idx, val_idx = _split(len(windows["ego"]), cfg)
+    dropped = 0
+    if cfg.drop_stalls_after_s is not None:  # from training only: the held-out windows stay comparable
+        keep = ~stall_windows(windows, cfg.drop_stalls_after_s)[train_idx]
+        dropped, train_idx = int((~keep).sum()), train_idx[keep]
     state_path = work / "state.pt"
     torch.manual_seed(cfg.seed)
     resume = torch.load(state_path, map_location="cpu", weights_only=True) if state_path.is_file() else None
@@ -96,7 +100,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     loss_w, cost = loss_w_of(cfg), CostWeights()
     if rank == 0 and not quiet:
         n_par = sum(p.numel() for p in model.parameters())
-        print(f"train: {len(train_idx)} windows ({len(val_idx)} held out), sigma_data {sigma:.3f} m, "
+        print(f"train: {len(train_idx)} windows ({len(val_idx)} held out, {dropped} stall windows left out), sigma_data {sigma:.3f} m, "
               f"{n_par} parameters, steps {step}->{cfg.steps}, world {world}", file=sys.stderr)
     t0, last = time.perf_counter(), step
     end = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
