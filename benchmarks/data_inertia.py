@@ -42,7 +42,7 @@ def main() -> int:
     ap.add_argument("data", type=Path)
     ap.add_argument("--still", type=float, default=0.1, help="[m] future displacement counted as staying")
     ap.add_argument("--rest", type=float, default=0.05, help="[m/s] start speed counted as at rest")
-    ap.add_argument("--stall-after", type=float, default=3.0, help="[s] drop_stalls_after_s to count")
+    ap.add_argument("--stall-after", type=float, default=1.0, help="[s] drop_stalls_after_s to count")
     args = ap.parse_args()
     files = sorted(args.data.glob("windows-*.npz"), key=lambda p: p.stat().st_size)
     if not files:
