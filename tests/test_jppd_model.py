@@ -200,6 +200,25 @@ def test_ddim_and_the_ancestral_ddpm_sampler_draw_the_data_distribution(eta):
     assert torch.equal(out, again) == (eta == 0.0)
 
 
+@pytest.mark.parametrize("eta", [0.0, 1.0])
+def test_the_clean_estimate_is_clipped_so_an_early_error_is_not_amplified(eta):
+    """A noise estimate off by 0.1 at t = 1 puts x0_hat about 30 away (sqrt(ab) = 0.003). A
+    network's output is bounded (here the exact noise clamped to +-4), so unclipped the samples
+    cannot be pulled back from there; clipped, every sample ends on the data point."""
+    target = torch.full((1, 1, 1, 2), 0.7)
+
+    def eps_model(xx, tt):
+        ab = float(ddpm.alpha_bar(torch.tensor(tt)))
+        exact = ((xx - ab ** 0.5 * target) / (1 - ab) ** 0.5).clamp(-4.0, 4.0)
+        return exact + (0.1 if tt == 1.0 else 0.0)
+
+    z = torch.randn(64, 1, 1, 2, generator=torch.Generator().manual_seed(0))
+    clipped = ddpm.sample(eps_model, z, steps=10, eta=eta, generator=torch.Generator().manual_seed(1))
+    raw = ddpm.sample(eps_model, z, steps=10, eta=eta, generator=torch.Generator().manual_seed(1), x0_clip=None)
+    assert (clipped - target).abs().max() < 1e-3
+    assert (raw - target).abs().max() > 5.0
+
+
 def test_the_ddpm_ablations_differ_only_in_the_sampler():
     from jppd_joint.plugin import VARIANTS, variant_params
 

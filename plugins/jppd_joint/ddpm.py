@@ -7,13 +7,15 @@ or the DDPM ancestral sampler with ``eta`` = 1 (at each step a fresh draw of the
 sigma_s = eta sqrt((1 - ab_next) / (1 - ab)) sqrt(1 - ab / ab_next), the DDPM posterior variance
 on the strided schedule).
 
-Guidance mapping (documented in docs/jppd.md): with x_t = sqrt(ab) x0 + sqrt(1 - ab) eps the
-clean estimate is x0_hat = (x_t - sqrt(1 - ab) eps_hat) / sqrt(ab). The guidance term
-``g = lambda(rho) grad U(x0_hat)`` enters the noise estimate as classifier guidance does,
-``eps~ = eps_hat + sqrt(1 - ab) g``, which moves the clean estimate by
-``-(1 - ab) / sqrt(ab) g``. The flow time fed to ``lambda`` is ``rho = sqrt(ab)`` (the signal
-coefficient, which is what rho is in the flow interpolation), so guidance switches on at the same
-signal level in both samplers.
+The clean estimate is clipped to +-X0_CLIP at every step and the noise estimate recomputed from
+it (as image DDIM clips to the pixel range): at t = 1 the cosine schedule's sqrt(alpha-bar) is
+0.003, so x0_hat = (x - sqrt(1 - ab) eps_hat) / sqrt(ab) multiplies the network's error by about
+300, and the deterministic DDIM sampler never recovers from it. Measured on 60 held-out training
+windows (M = 16, S = 10, no guidance; ``python benchmarks/ddpm_sampler_probe.py
+/tmp/jppd_runs/data_v1 --clip 5 3``): robot / participant minADE_16 0.207 / 0.294 m unclipped
+DDIM, 0.074 / 0.135 m clipped at 5 (0.066 / 0.112 at 3); ancestral DDPM 0.071 / 0.136 m
+unclipped, 0.060 / 0.094 m at 5 (0.068 / 0.099 at 3). 5 (in units of sigma_data, 2.4 m in 1.6 s)
+covers 99.96 % of the training coordinates.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from collections.abc import Callable
 import torch
 
 Guide = Callable[[torch.Tensor, float], torch.Tensor]
+X0_CLIP = 5.0  # |clean estimate| bound in units of sigma_data (module doc)
 
 
 def alpha_bar(t: torch.Tensor) -> torch.Tensor:
@@ -61,10 +64,12 @@ def train_time(batch: int, steps: int, generator: torch.Generator | None = None)
 
 
 def sample(eps_model: Callable[[torch.Tensor, float], torch.Tensor], z: torch.Tensor, steps: int,
-           guide: Guide | None = None, eta: float = 0.0, generator: torch.Generator | None = None) -> torch.Tensor:
+           guide: Guide | None = None, eta: float = 0.0, generator: torch.Generator | None = None,
+           x0_clip: float | None = X0_CLIP) -> torch.Tensor:
     """From t = 1 to 0 in ``steps`` evaluations: DDIM (``eta`` 0) or DDPM ancestral (``eta`` 1).
 
-    ``generator`` draws the per-step noise when ``eta`` > 0; guidance as in the module doc.
+    ``generator`` draws the per-step noise when ``eta`` > 0; guidance and ``x0_clip`` (None: no
+    clipping) as in the module doc.
     """
     x = z
     ts = torch.linspace(1.0, 0.0, steps + 1)
@@ -77,6 +82,9 @@ def sample(eps_model: Callable[[torch.Tensor, float], torch.Tensor], z: torch.Te
             x0 = (x - math.sqrt(1 - ab) * eps) / math.sqrt(ab)
             eps = eps + math.sqrt(1 - ab) * guide(x0, math.sqrt(ab))
         x0 = (x - math.sqrt(1 - ab) * eps) / math.sqrt(ab)
+        if x0_clip is not None:
+            x0 = x0.clamp(-x0_clip, x0_clip)
+            eps = (x - math.sqrt(ab) * x0) / math.sqrt(1 - ab)
         sig = eta * math.sqrt((1 - ab_next) / (1 - ab) * (1 - ab / ab_next)) if eta > 0.0 else 0.0
         x = math.sqrt(ab_next) * x0 + math.sqrt(max(1 - ab_next - sig * sig, 0.0)) * eps
         if sig > 0.0:
