@@ -653,7 +653,7 @@ def rates_figure(run: Run, path: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     sweep = [(lab, run.summary["families"][lab]["sweep"]["value"]) for lab, c in _sweep_labels(run) if c != "pooled"]
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), dpi=120)
+    fig, axes = plt.subplots(1, 2, figsize=(10.5, 3.4), dpi=120)
     drawn = 0
     palette = plt.get_cmap("tab20").colors
     for i, m in enumerate(methods_of("aggregate", run.protocol)):
@@ -673,7 +673,7 @@ def rates_figure(run: Run, path: Path) -> Path | None:
         ax.set_ylabel(t)
         ax.set_xticks([v for _, v in sweep])
         ax.grid(alpha=0.3)
-    axes[1].legend(fontsize=7, ncol=2)
+    axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))  # outside: no line hidden
     fig.suptitle(f"aggregate_paper: {run.seeds} seed(s) x {run.episodes} episodes per count"
                  + ("" if run.complete else " (partial)"), fontsize=9)
     fig.tight_layout()
