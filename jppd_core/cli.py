@@ -28,6 +28,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.planner:
         registry.info("planner", args.planner)  # unknown name: a clear error before any work
     out = Path(args.out) if args.out else None
+    if out is None and (args.plot or args.record):  # the files need a home; say where
+        out = Path("runs") / scenario.name
     print(f"{scenario.name}: {args.episodes} episode(s), seed {args.seed}, planner "
           f"{args.planner or scenario.stack.planner.type}", file=sys.stderr)
     result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
@@ -81,8 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--seed", type=int, default=0, help="suite seed s: episode seeds are 200 s + e (default 0)")
     run.add_argument("--planner", help="planner name, replacing the scenario's stack.planner")
     run.add_argument("--out", help="output directory for episodes.jsonl, timings.jsonl, summary.json")
-    run.add_argument("--record", action="store_true", help="write a rerun .rrd per episode (no network)")
-    run.add_argument("--plot", action="store_true", help="write a PNG per episode")
+    run.add_argument("--record", action="store_true", help="write a rerun .rrd per episode (no network; to --out, default runs/SCENARIO)")
+    run.add_argument("--plot", action="store_true", help="write a PNG per episode (to --out, default runs/SCENARIO)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario key, e.g. participants.scripted.count=16 (repeatable)")
     run.set_defaults(func=_cmd_run)

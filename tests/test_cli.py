@@ -45,6 +45,13 @@ def test_plot_and_record_write_files(tmp_path: Path) -> None:
     assert (tmp_path / "episode_00000.rrd").stat().st_size > 1_000
 
 
+def test_plot_without_out_writes_under_runs_and_says_where(tmp_path: Path, monkeypatch, capsys) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", PLAZA, "--episodes", "1", "--plot", "--planner", "straight"]) == 0
+    assert (tmp_path / "runs" / "plaza_crossing" / "episode_00000.png").stat().st_size > 10_000
+    assert "results in runs/plaza_crossing/" in capsys.readouterr().out
+
+
 def test_override_and_unknown_planner(tmp_path: Path) -> None:
     r = jppd("run", PLAZA, "--planner", "strait", "--out", str(tmp_path))
     assert r.returncode == 2
