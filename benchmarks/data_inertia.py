@@ -9,7 +9,8 @@ Reads the cached training windows of a `jppd data generate` directory (built by 
 distance of the nearest participant (centre to centre, m). A JPPD model reproduces these shares:
 where the data holds a robot at rest near people, so does the model (docs/results/jppd.md).
 With a cache that has the rest durations (built by this code), it also counts the windows the
-training option ``drop_stalls_after_s`` (--stall-after) would leave out.
+training option ``drop_stalls_after_s`` (--stall-after) would leave out, the still share of the
+windows at rest before and after, and how many of the windows near the goal it takes.
 """
 
 from __future__ import annotations
@@ -18,6 +19,9 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+
+from jppd_joint.features import GOAL_CLIP
+from jppd_joint.training.dataset import REST_SPEED, STILL_M, stall_windows
 
 BANDS = ((0.0, 1.0), (1.0, 2.0), (2.0, 3.0), (3.0, 5.0), (5.0, np.inf))
 
@@ -37,11 +41,25 @@ def inertia_table(ego: np.ndarray, y0: np.ndarray, valid: np.ndarray, hist: np.n
     return rows
 
 
+def stall_lines(w: dict[str, np.ndarray], after_s: float, near_goal_m: float = 0.5) -> list[str]:
+    """What ``drop_stalls_after_s = after_s`` leaves out: counts, the still share of the windows at
+    rest before and after, and how many of the windows near the goal it takes."""
+    drop = stall_windows(w, after_s)
+    rest = w["robot_rest_s"] > 0  # at rest at t (speed < REST_SPEED)
+    still = w["robot_still"]
+    left = rest & ~drop
+    near = w["ego"][:, 4] * GOAL_CLIP < near_goal_m  # ego[4]: clipped goal distance / GOAL_CLIP
+    return [f"windows at rest for >= {after_s:g} s that stay still (drop_stalls_after_s): {int(drop.sum())}",
+            f"share of the windows at rest that stay still: {(rest & still).sum() / max(rest.sum(), 1):.2f} before, "
+            f"{(left & still).sum() / max(left.sum(), 1):.2f} after",
+            f"windows within {near_goal_m:g} m of the goal: {int(near.sum())}, of them left out: {int((near & drop).sum())}"]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", type=Path)
-    ap.add_argument("--still", type=float, default=0.1, help="[m] future displacement counted as staying")
-    ap.add_argument("--rest", type=float, default=0.05, help="[m/s] start speed counted as at rest")
+    ap.add_argument("--still", type=float, default=STILL_M, help="[m] future displacement counted as staying")
+    ap.add_argument("--rest", type=float, default=REST_SPEED, help="[m/s] start speed counted as at rest")
     ap.add_argument("--stall-after", type=float, default=1.0, help="[s] drop_stalls_after_s to count")
     args = ap.parse_args()
     files = sorted(args.data.glob("windows-*.npz"), key=lambda p: p.stat().st_size)
@@ -54,10 +72,7 @@ def main() -> int:
     for label, n, share in inertia_table(w["ego"], w["y0"], w["valid"], w["agent_hist"], args.still, args.rest):
         print(f"{label:>22s} | {n:15d} | {share:.2f}")
     if "robot_rest_s" in w.files:
-        from jppd_joint.training.dataset import stall_windows
-
-        n = int(stall_windows({k: w[k] for k in ("robot_rest_s", "robot_still")}, args.stall_after).sum())
-        print(f"windows at rest for >= {args.stall_after:g} s that stay still (drop_stalls_after_s): {n}")
+        print("\n".join(stall_lines({k: w[k] for k in ("robot_rest_s", "robot_still", "ego")}, args.stall_after)))
     return 0
 
 

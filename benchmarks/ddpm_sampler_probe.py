@@ -4,9 +4,10 @@ Usage:
     python benchmarks/ddpm_sampler_probe.py /tmp/jppd_runs/data_v1 [--windows 60] [--clip 5 3]
 
 Takes every 110th of the held-out windows of a `jppd data generate` directory (training seeds,
-the cache `jppd train` builds; the last 2 %, as `val_fraction`), samples M = 16 joint futures per
-window with S = 10 steps and no guidance, and prints the robot row's and the fully present
-participant rows' minADE_16 [m] against the recorded futures (docs in plugins/jppd_joint/ddpm.py).
+the windows `jppd train` builds and caches; the held-out tail of the default `val_fraction`),
+samples M = 16 joint futures per window with S = 10 steps and no guidance, and prints the robot
+row's and the fully present participant rows' minADE_16 [m] against the recorded futures, and the
+share of the training coordinates each clip bound covers (docs in plugins/jppd_joint/ddpm.py).
 """
 
 from __future__ import annotations
@@ -19,7 +20,8 @@ import torch
 
 from jppd_joint import ddpm
 from jppd_joint.checkpoint import load_checkpoint
-from jppd_joint.training.dataset import FIELDS
+from jppd_joint.training.config import TrainConfig
+from jppd_joint.training.dataset import FIELDS, build_windows
 
 M, S = 16, 10
 
@@ -52,21 +54,24 @@ def main() -> int:
     ap.add_argument("--windows", type=int, default=60)
     ap.add_argument("--clip", type=float, nargs="*", default=[ddpm.X0_CLIP])
     args = ap.parse_args()
-    files = sorted(args.data.glob("windows-c*.npz"), key=lambda p: p.stat().st_size)
-    if not files:
-        print(f"{args.data}: no windows-*.npz (run `jppd train` once to build the cache)")
-        return 2
     torch.manual_seed(0)
     model, _ = load_checkpoint(args.checkpoint)
     model.eval()
-    windows = np.load(files[-1])
-    windows = {f: windows[f] for f in ("y0", "loss_mask", *FIELDS)}
-    n = len(windows["ego"])
-    idx = np.arange(n - round(n * 0.02), n, 110)[: args.windows]
-    print(f"{len(idx)} held-out windows of {files[-1].name}, M = {M}, S = {S}, no guidance")
+    try:
+        windows = build_windows(args.data, model.cfg.feature_spec(), quiet=True)
+    except FileNotFoundError as exc:
+        print(exc)
+        return 2
+    n, sigma = len(windows["ego"]), model.cfg.sigma_data
+    n_val = round(n * TrainConfig.model_fields["val_fraction"].default)
+    idx = np.arange(n - n_val, n, 110)[: args.windows]
+    coords = np.abs(windows["y0"][windows["loss_mask"]]) / sigma
+    for clip in args.clip:
+        print(f"x0 clip {clip:g} covers {100 * np.mean(coords <= clip):.2f} % of the training coordinates")
+    print(f"{len(idx)} held-out windows of {n}, M = {M}, S = {S}, no guidance")
     for eta in (0.0, 1.0):
         for clip in [None, *args.clip]:
-            r, p = min_ade(model.net, windows, idx, model.cfg.sigma_data, eta, clip)
+            r, p = min_ade(model.net, windows, idx, sigma, eta, clip)
             name = "DDIM" if eta == 0.0 else "ancestral DDPM"
             print(f"{name:15s} x0 clip {clip!s:5s}: robot minADE_16 {r:.3f} m, participants minADE_16 {p:.3f} m")
     return 0

@@ -54,11 +54,17 @@ def _variants(specs: list[str]) -> tuple[dict[str, dict[str, Any]], list[str]]:
     return out, problems
 
 
+def _stack(sc: Any, registry: Any, planner: str, params: dict[str, Any]) -> Any:
+    """The scenario's stack with ``planner`` (and ``params``) as its planner."""
+    from jppd_core.config import ComponentSpec
+    from jppd_core.loop import build_stack
+
+    return build_stack(sc, registry, overrides={"planner": ComponentSpec(type=planner, params=params)})
+
+
 def _unbuildable(planner: str, variants: dict[str, dict[str, Any]]) -> list[str]:
     """One line per variant whose parameters the planner refuses (checked before anything runs)."""
-    from jppd_core.config import ComponentSpec
     from jppd_core.errors import UserError
-    from jppd_core.loop import build_stack
     from jppd_core.registry import Registry
     from jppd_core.scenario_loading import load_scenario
 
@@ -67,7 +73,7 @@ def _unbuildable(planner: str, variants: dict[str, dict[str, Any]]) -> list[str]
     problems = []
     for name, params in variants.items():
         try:
-            build_stack(sc, registry, overrides={"planner": ComponentSpec(type=planner, params=params)})
+            _stack(sc, registry, planner, params)
         except UserError as exc:
             problems.append(f"{'--planner ' + planner if name == 'default' else '--variant ' + name}: {exc}")
             if name == "default":
@@ -77,8 +83,7 @@ def _unbuildable(planner: str, variants: dict[str, dict[str, Any]]) -> list[str]
 
 def _play(job: tuple[str, dict[str, Any], str, int, int, str]) -> dict[str, Any]:
     """One episode of one variant: the JSON record (run in a worker process)."""
-    from jppd_core.config import ComponentSpec
-    from jppd_core.loop import ClosedLoop, build_stack
+    from jppd_core.loop import ClosedLoop
     from jppd_core.registry import Registry
     from jppd_core.runner import episode_record
     from jppd_core.scenario_loading import load_scenario
@@ -86,8 +91,7 @@ def _play(job: tuple[str, dict[str, Any], str, int, int, str]) -> dict[str, Any]
 
     name, params, family, e, suite_seed, planner = job
     sc = load_scenario(REPO / "scenarios" / f"{family}.yaml")
-    stack = build_stack(sc, Registry.load(), overrides={"planner": ComponentSpec(type=planner, params=params)})
-    history = ClosedLoop(sc, stack).run(episode_seed(suite_seed, e, sc.seeds.episode_stride))
+    history = ClosedLoop(sc, _stack(sc, Registry.load(), planner, params)).run(episode_seed(suite_seed, e, sc.seeds.episode_stride))
     return {**episode_record(history, sc, suite_seed, e), "variant": name, "params": params}
 
 

@@ -91,6 +91,8 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
                  planner: str | None = None, record: bool = False, plot: bool = False,
                  progress: bool = True) -> RunResult:
     """Build the stack (optionally with another planner), run, and write everything to ``out``."""
+    if (plot or record) and out is None:
+        raise ValueError("run_scenario: plot and record write into out; give an output directory")
     overrides = None
     if planner:
         # The scenario's planner params apply when it names the same planner (--set can tune it).
@@ -99,7 +101,7 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
     stack = build_stack(scenario, registry, overrides=overrides)
 
     def side_files(e: int, history: EpisodeHistory, _: dict) -> None:
-        if out is None:
+        if out is None or not (plot or record):
             return
         from jppd_core.record import plot_episode, record_episode
 
