@@ -13,7 +13,9 @@ Files in ``OUT``:
 - ``timings.jsonl``: wall-clock time and per-stage latency of each episode (never mixed into
   the deterministic results).
 - ``run.json``: the suite and scenario fingerprints (a resumed run must match them) and one entry
-  per session (start time, methods, protocol, executor, a fingerprint of the loaded jppd code).
+  per session (start time, methods, protocol, executor, a fingerprint of the loaded jppd code and
+  the simulator's fingerprint, ``jppd_core.sim.simulator_fingerprint``, which every episode record
+  carries too as ``simulator``).
 - ``summary.json`` / ``summary.md``: tables and paired comparisons (``bench_report``);
   ``timings_summary.json``; figures (``bench_figures``).
 """
@@ -36,6 +38,7 @@ import numpy as np
 
 from jppd_core.bench_exec import EpisodeKey, FamilyRef, episode_job, make_executor, twin_job
 from jppd_core.errors import ConfigError, UserError
+from jppd_core.sim import simulator_fingerprint
 from jppd_core.streams import episode_seed as derive_seed
 from jppd_core.suite import PROTOCOLS, Suite
 
@@ -119,7 +122,8 @@ class TwinCache:
 
     def path(self, fam: FamilyRef, episode_seed: int) -> Path:
         safe = re.sub(r"[^A-Za-z0-9_.-]", "_", fam.label)
-        return self.root / f"{safe}-{fam.fingerprint}" / f"{episode_seed:06d}.npz"
+        # The simulator's fingerprint too: a twin from another simulator is not this one's.
+        return self.root / f"{safe}-{fam.fingerprint}-{simulator_fingerprint()}" / f"{episode_seed:06d}.npz"
 
     def load(self, fam: FamilyRef, episode_seed: int) -> dict[str, np.ndarray] | None:
         p = self.path(fam, episode_seed)
@@ -265,7 +269,8 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sy
         ``{"done_before": n, "ran": n, "total": n}``.
     """
     check_manifest(plan, {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-                          "code": code_fingerprint(), "methods": list(plan.methods),
+                          "code": code_fingerprint(), "simulator": simulator_fingerprint(),
+                          "methods": list(plan.methods),
                           "seeds": list(plan.seeds), "episodes": plan.episodes,
                           "executor": getattr(executor, "name", "?"),
                           "workers": int(getattr(executor, "capacity", 1))})
@@ -416,11 +421,26 @@ def check_methods(methods: Iterable[str]) -> None:
             registry.info("safety_filter", filt)
 
 
+def _reexec_isolated(args: Any) -> None:
+    """Run this same command again in a private network namespace (loopback only), where a local
+    Ray instance cannot be reached from the network; a no-op when already there."""
+    from jppd_core.net_isolation import isolated_command, loopback_only
+
+    if loopback_only():
+        return
+    command = isolated_command([sys.executable, "-m", "jppd_core.cli", *args.argv])
+    print("note: --executor ray runs in a private network namespace (loopback only)", file=sys.stderr, flush=True)
+    sys.stdout.flush()
+    os.execvp(command[0], command)
+
+
 def main_bench(args: Any) -> int:
     """The ``jppd bench`` command (arguments from ``cli.build_parser``)."""
     from jppd_core import bench_report
     from jppd_core.suite import load_suite, parse_methods, parse_seeds
 
+    if args.executor == "ray" and not args.ray_address and not args.summarize_only:
+        _reexec_isolated(args)
     suite = load_suite(args.suite)
     methods = parse_methods(args.methods, suite)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else None

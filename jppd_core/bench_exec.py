@@ -251,10 +251,11 @@ class RayExecutor:
 
     Args:
         workers: CPUs of a local instance (ignored with ``address``).
-        address: an existing cluster (``ray.init(address=...)``); None starts a local instance with
-            usage stats and dashboard off on the loopback address.
+        address: an existing cluster (``ray.init(address=...)``), secured by whoever runs it; None
+            starts a local instance with usage stats and dashboard off, only in a network namespace
+            whose one interface is loopback, and audits its listening sockets before any job.
     Raises:
-        UserError: ray is not installed.
+        UserError: ray is not installed, the network is not private, or a socket is exposed.
     """
 
     name = "ray"
@@ -277,11 +278,27 @@ class RayExecutor:
             if address:
                 ray.init(address=address, log_to_driver=False, runtime_env=runtime_env)
             else:
+                _require_private_network()
                 ray.init(num_cpus=workers, include_dashboard=False, _node_ip_address="127.0.0.1",
                          log_to_driver=False, runtime_env=runtime_env, configure_logging=False)
         if address:
             self.capacity = max(1, int(ray.cluster_resources().get("CPU", workers)))
         self.remote = ray.remote(num_cpus=1, max_retries=0)(_ray_call)
+        if self.started and not address:
+            self._audit_listeners()
+
+    def _audit_listeners(self) -> None:
+        """Refuse a local instance any of whose sockets a host other than this one could reach."""
+        from jppd_core.errors import UserError
+        from jppd_core.net_isolation import exposed_listeners, process_tree
+
+        self.ray.get(self.remote.remote(int, 0))  # a worker exists, so its sockets are counted too
+        exposed = exposed_listeners(process_tree(os.getpid()))
+        if exposed:
+            self.shutdown()
+            raise UserError([f"--executor ray: the local Ray instance listens beyond loopback: "
+                             f"{'; '.join(exposed[:3])}{f' and {len(exposed) - 3} more' if len(exposed) > 3 else ''}; "
+                             f"refusing to run"])
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> Any:
         # a twin shared by several method jobs goes to the object store once (Ray passes the
@@ -314,6 +331,19 @@ class RayExecutor:
     def shutdown(self) -> None:
         if self.started:
             self.ray.shutdown()
+
+
+def _require_private_network() -> None:
+    """A local Ray instance starts only where loopback is the one interface up (its services bind
+    every interface): ``jppd bench`` re-executes itself in such a namespace first."""
+    from jppd_core.errors import UserError
+    from jppd_core.net_isolation import interfaces_up, loopback_only
+
+    if not loopback_only():
+        others = sorted(n for n, lo in interfaces_up().items() if not lo)
+        raise UserError([f"--executor ray: a local Ray instance binds its services to every interface and "
+                         f"this process sees {', '.join(others)}; start it through `jppd bench --executor ray` "
+                         f"(which runs in a private network namespace) or give --ray-address"])
 
 
 def make_executor(kind: str, workers: int, ray_address: str | None = None) -> Any:

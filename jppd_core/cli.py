@@ -110,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--executor", choices=("local", "ray"), default="local",
                        help="local process pool (default) or ray")
     bench.add_argument("--ray-address", help="with --executor ray: an existing cluster's address "
-                       "(default: start a local instance)")
+                       "(default: start a local instance in a private network namespace, loopback only)")
     bench.add_argument("--out", help="output directory (default runs/SUITE_NAME); rerun to resume")
     bench.add_argument("--n-boot", type=int, default=2000, help="bootstrap resamples (default 2000)")
     bench.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
@@ -162,6 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     if extra:
         parser.epilog = "commands from plugins: " + ", ".join(sorted(extra))
     args = parser.parse_args(argv)
+    args.argv = argv  # what a command that re-executes itself passes on
     if getattr(args, "episodes", 1) is not None and getattr(args, "episodes", 1) < 1:
         print(f"jppd {args.command}: --episodes: expected a positive integer", file=sys.stderr)
         return 2

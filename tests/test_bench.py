@@ -114,22 +114,6 @@ def test_changed_scenario_refuses_to_resume(serial_run, tmp_path):
         bench.run_plan(_plan(tmp_path), SerialExecutor(), progress_stream=None)
 
 
-def test_ray_executor_gives_identical_episodes(serial_run, tmp_path):
-    ray = pytest.importorskip("ray")
-    _, ref = serial_run
-    os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
-    try:
-        ex = make_executor("ray", 2)
-    except Exception as exc:  # pragma: no cover - depends on the machine
-        pytest.skip(f"a local Ray instance could not start here: {type(exc).__name__}: {exc}")
-    try:
-        bench.run_plan(_plan(tmp_path), ex, progress_stream=None)
-    finally:
-        ex.shutdown()
-    assert not ray.is_initialized()
-    assert (tmp_path / "episodes.jsonl").read_bytes() == ref
-
-
 def test_cli_bench_writes_tables_and_figures(serial_run, tmp_path):
     out, ref = serial_run
     # resume into a copy of the finished directory: nothing runs, reports are written
