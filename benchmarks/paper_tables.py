@@ -120,9 +120,16 @@ def bench_args(run: str, root: Path, protocol: str, workers: int = 2, executor: 
 
 
 def show(args: list[str]) -> str:
-    """A command line as it would be typed (``jppd`` for the CLI)."""
+    """A command line as it would be typed (``jppd`` for the CLI, however it was found).
+
+    ``jppd_cmd`` falls back to ``python -m jppd_core.cli`` when no ``jppd`` is on PATH (a venv that
+    is not activated); both print as ``jppd`` so the printed and recorded commands do not depend on
+    PATH.
+    """
     if args and Path(args[0]).name == "jppd":
         args = ["jppd", *args[1:]]
+    elif args[1:3] == ["-m", "jppd_core.cli"]:
+        args = ["jppd", *args[3:]]
     return " ".join(shlex.quote(a) for a in args)
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import cvxpy as cp
 import numpy as np
@@ -410,7 +411,7 @@ class SeededFailures(FaultHooks):
 
 
 def _loop(faults: FaultHooks):
-    scenario = load_scenario("scenarios/plaza_crossing.yaml")
+    scenario = load_scenario(Path(__file__).resolve().parents[1] / "scenarios" / "plaza_crossing.yaml")
     over = {"planner": config.ComponentSpec(type="orca"), "safety_filter": config.ComponentSpec(type="cbf_qp")}
     stack = build_stack(scenario, Registry.load(), faults=faults, overrides=over)
     return scenario, ClosedLoop(scenario, stack, compute_twin=False, keep_predictions=False)

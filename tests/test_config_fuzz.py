@@ -15,7 +15,6 @@ import re
 import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -287,7 +286,6 @@ def test_thousand_mutations_load_or_fail_plainly(tmp_path: Path) -> None:
     # Peak RSS, not tracemalloc (which would triple the run time), bounds memory here; the alias-bomb
     # test in test_scenario_loading.py bounds it with tracemalloc.
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # KiB on Linux
-    start = time.perf_counter()
     for i in range(CASES):
         rng = random.Random(SEED * 100_003 + i)
         kinds, content = mutate(rng)
@@ -307,14 +305,13 @@ def test_thousand_mutations_load_or_fail_plainly(tmp_path: Path) -> None:
             assert isinstance(scenario, Scenario), label
             outcomes["valid"] += 1
         path.unlink()
-    elapsed = time.perf_counter() - start
     rss_growth_mib = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024
     assert not marker.exists(), "a python tag ran"
     assert sum(outcomes.values()) == CASES
     assert outcomes["config_error"] > 0.7 * CASES, outcomes
     assert set(by_kind) == set(DATA_KINDS + TEXT_KINDS), by_kind
     assert rss_growth_mib < 128, f"peak RSS grew by {rss_growth_mib:.0f} MiB"
-    assert elapsed < 90, f"{elapsed:.1f} s (about 15 s on one idle core)"
+    # the time it takes is a figure of benchmarks/unit_timings.py, not an assertion here
 
 
 # A handful of hostile files, each from the mutation stream: the command line says exit code 2,

@@ -276,6 +276,17 @@ def test_run_prints_and_passes_through_the_bench_commands(tmp_path, monkeypatch,
         pt.main(["run", "--root", str(tmp_path), "--tables", "nope"])
 
 
+def test_commands_print_as_jppd_with_or_without_jppd_on_path(monkeypatch):
+    # issue 18 item 4: the venv not activated means no ``jppd`` on PATH; the text must not change
+    args = ["bench", "s.yaml", "--out", "o"]
+    monkeypatch.setattr(pt.shutil, "which", lambda name: None)
+    assert pt.jppd_cmd()[1:] == ["-m", "jppd_core.cli"]
+    assert pt.show(pt.jppd_cmd() + args) == "jppd bench s.yaml --out o"
+    monkeypatch.setattr(pt.shutil, "which", lambda name: "/some/venv/bin/jppd")
+    assert pt.show(pt.jppd_cmd() + args) == "jppd bench s.yaml --out o"
+    assert pt.show(["/usr/bin/python3", "benchmarks/latency.py"]) == "/usr/bin/python3 benchmarks/latency.py"
+
+
 def test_write_resummarizes_existing_runs_only(tmp_path, monkeypatch):
     root = tmp_path / "runs"
     full_shared(root, _paired())

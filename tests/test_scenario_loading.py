@@ -5,7 +5,6 @@ from __future__ import annotations
 import builtins
 import math
 import os
-import time
 import tracemalloc
 import typing
 from pathlib import Path
@@ -314,9 +313,7 @@ def test_file_over_size_cap_is_refused_before_reading(write, monkeypatch) -> Non
     reads = []
     real_open = builtins.open
     monkeypatch.setattr(builtins, "open", lambda *a, **k: reads.append(a) or real_open(*a, **k))
-    start = time.perf_counter()
     (line,) = problems(path)
-    assert time.perf_counter() - start < 0.5
     assert reads == []  # refused from the size alone
     assert_line(line, path, None, f"a file of {MAX_FILE_BYTES + 8:,} bytes", "at most 1,048,576 bytes (1 MiB)")
 
@@ -366,18 +363,16 @@ def test_other_tags_are_refused(write, value: str) -> None:
     assert_line(line, path, "description", "tag ", "a plain YAML value without tags")
 
 
-def test_alias_bomb_is_refused_quickly_with_bounded_memory(write) -> None:
+def test_alias_bomb_is_refused_with_bounded_memory(write) -> None:
+    # how quickly is a figure of benchmarks/unit_timings.py
     path = write(BILLION_LAUGHS)
     tracemalloc.start()
-    start = time.perf_counter()
     try:
         lines = problems(path)
-        elapsed = time.perf_counter() - start
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
     assert_line(lines[0], path, None, "aliases expanding to more than 50,000 values", "no alias bombs")
-    assert elapsed < 2.0
     assert peak < 16 * 2**20, f"peak {peak / 2**20:.1f} MiB"
 
 

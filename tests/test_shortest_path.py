@@ -1,9 +1,11 @@
-"""Shortest collision-free path of the robot's disc: closed forms, unreachable goals, speed."""
+"""Shortest collision-free path of the robot's disc: closed forms, unreachable goals.
+
+Its speed on the 20 x 15 m arena is measured by ``benchmarks/unit_timings.py``.
+"""
 
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -126,16 +128,10 @@ def _arena_20x15() -> StaticMap:
     return _map(segments=walls, discs=discs, polygons=boxes)
 
 
-def test_arena_is_fast_deterministic_and_sane():
+def test_arena_is_deterministic_and_sane():
     m = _arena_20x15()
     s, g = np.array([1.0, 1.0]), np.array([19.0, 14.0])
-    best = math.inf
-    lengths = []
-    for _ in range(3):
-        t0 = time.perf_counter()
-        lengths.append(shortest_path_length(m, s, g, R, (0, 0, 20, 15)))
-        best = min(best, time.perf_counter() - t0)
-    assert best < 0.2
+    lengths = [shortest_path_length(m, s, g, R, (0, 0, 20, 15)) for _ in range(3)]
     assert lengths[0] == lengths[1] == lengths[2]
     # the two inner walls force a zigzag: well above the straight line, finite
     assert math.dist(s, g) * 1.2 < lengths[0] < math.inf

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 
@@ -133,17 +131,13 @@ def test_visible_through_gap_and_behind_wall():
     assert visible(np.zeros(2), np.zeros((0, 2)), np.zeros(0), segs).shape == (0,)
 
 
-def test_scan_speed_450_beams_30_discs_60_segments():
+def test_scan_450_beams_30_discs_60_segments_is_well_formed():
+    # its speed (budget 2 ms) is a figure of benchmarks/unit_timings.py (lidar_scan)
     rng = np.random.default_rng(0)
     discs = np.c_[rng.uniform(0, 12, (30, 2)), rng.uniform(0.15, 0.45, 30)]
     segs = rng.uniform(0, 12, (60, 2, 2))
     lidar = config.Lidar()
-    for _ in range(20):
-        simulate_scan(np.array([6.0, 6.0]), 0.3, lidar, discs, segs, rng)
-    ts = []
-    for _ in range(100):
-        t0 = time.perf_counter()
-        simulate_scan(np.array([6.0, 6.0]), 0.3, lidar, discs, segs, rng)
-        ts.append(time.perf_counter() - t0)
-    # budget 2 ms; measured ~0.6 ms on the dev box. Generous bound against loaded CI machines.
-    assert np.median(ts) < 6e-3
+    angles, ranges = simulate_scan(np.array([6.0, 6.0]), 0.3, lidar, discs, segs, rng)
+    assert angles.shape == ranges.shape == (lidar.beams,)
+    hits = ranges[np.isfinite(ranges)]
+    assert hits.size > 0 and np.all((hits >= lidar.range_min) & (hits <= lidar.range_max))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -62,7 +64,8 @@ def scripted_scenario(count: int = 6) -> Scenario:
 def plaza() -> Scenario:
     from jppd_core.scenario_loading import load_scenario
 
-    return load_scenario("scenarios/plaza_crossing.yaml")
+    # from the file, not the current directory: the suite may run from anywhere
+    return load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "plaza_crossing.yaml")
 
 
 def drive(world: World, steps: int) -> list[np.ndarray]:
