@@ -13,6 +13,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import Any, Sequence
 
 from jppd_core import errors
 
@@ -20,13 +21,12 @@ from jppd_core import errors
 def _cmd_run(args: argparse.Namespace) -> int:
     from jppd_core.registry import Registry
     from jppd_core.runner import run_scenario
-    from jppd_core.scenario_loading import load_scenario
     from jppd_core.summary import format_summary_table
 
-    scenario = load_scenario(args.scenario, args.set or ())
     registry = Registry.load()
     if args.planner:
         registry.info("planner", args.planner)  # unknown name: a clear error before any work
+    scenario = run_scenario_file(args.scenario, args.set or (), args.planner)
     out = Path(args.out) if args.out else None
     if out is None and (args.plot or args.record):  # the files need a home; say where
         out = Path("runs") / scenario.name
@@ -39,6 +39,37 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json"
               f"{', PNGs' if args.plot else ''}{', .rrd recordings' if args.record else ''})")
     return 0
+
+
+def run_scenario_file(path: str, sets: Sequence[str], planner: str | None) -> Any:
+    """The scenario ``jppd run`` plays: the file, ``--planner`` in place of its planner, then ``--set``.
+
+    ``--planner NAME`` naming another planner than the file's replaces the file's
+    ``stack.planner`` (type and params: those belong to the other planner, and a note says which
+    were dropped) before the ``--set`` items apply, so ``--set stack.planner.params.*`` reach NAME
+    and are validated against it when the stack is built.
+
+    Raises:
+        ConfigError: the file or an override is wrong, or ``--set stack.planner.type`` names
+            another planner than ``--planner``.
+    """
+    from jppd_core.scenario_loading import load_scenario
+
+    sets = list(sets)
+    scenario = load_scenario(path, sets)
+    if not planner or scenario.stack.planner.type == planner:
+        return scenario
+    # flow YAML: the registry has checked the name, so it is a plain lowercase identifier
+    chosen = load_scenario(path, [f"stack.planner={{type: {planner}}}", *sets])
+    if chosen.stack.planner.type != planner:
+        raise errors.ConfigError(
+            f"{path}: --planner {planner} and --set stack.planner.type={chosen.stack.planner.type}: "
+            "found two planners; expected one (drop one of them)")
+    dropped = sorted(set(scenario.stack.planner.params) - set(chosen.stack.planner.params))
+    if dropped:
+        print(f"note: --planner {planner} replaces the scenario's planner {scenario.stack.planner.type}; "
+              f"its params {', '.join(dropped)} are not applied", file=sys.stderr)
+    return chosen
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:

@@ -7,7 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from jppd_core.cli import main
+import pytest
+
+from jppd_core.cli import main, run_scenario_file
+from jppd_core.errors import ConfigError
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAZA = str(ROOT / "scenarios" / "plaza_crossing.yaml")
@@ -91,3 +94,31 @@ def test_plugins_lists_builtins_with_provider() -> None:
     assert listing["planner"]["orca"] == listing["planner"]["straight"]
     assert {"ground_truth"} <= set(listing["tracker"])
     assert {"passthrough"} <= set(listing["safety_filter"])
+
+
+def test_planner_flag_passes_set_params_to_the_chosen_planner(tmp_path: Path) -> None:
+    # issue 20 item 3: the params went to the scenario's planner (orca) and jppd ran its shipped checkpoint
+    missing = tmp_path / "no_such_checkpoint.pt"
+    r = jppd("run", PLAZA, "--planner", "jppd", "--set", f"stack.planner.params.checkpoint={missing}",
+             "--set", "episode.time_limit=2", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and "checkpoint" in r.stderr and str(missing) in r.stderr
+    assert not (tmp_path / "out" / "episodes.jsonl").exists()
+    r = jppd("run", PLAZA, "--planner", "straight", "--set", "stack.planner.params.bogus=1",
+             "--set", "episode.time_limit=2", "--out", str(tmp_path / "out"))
+    assert r.returncode == 2 and "bogus" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_planner_flag_replaces_the_file_planner_and_says_what_is_dropped(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "s.yaml"
+    path.write_text(Path(PLAZA).read_text().replace("planner: {type: orca}",
+                                                    "planner: {type: orca, params: {time_horizon: 2.0}}"))
+    chosen = run_scenario_file(str(path), ["stack.planner.params.checkpoint=x.pt"], "jppd")
+    assert chosen.stack.planner.type == "jppd" and chosen.stack.planner.params == {"checkpoint": "x.pt"}
+    assert "its params time_horizon are not applied" in capsys.readouterr().err
+    same = run_scenario_file(str(path), ["stack.planner.params.time_horizon=3"], "orca")
+    assert same.stack.planner.params == {"time_horizon": 3}
+    with pytest.raises(ConfigError) as info:
+        run_scenario_file(str(path), ["stack.planner.type=straight"], "jppd")
+    (line,) = info.value.lines
+    assert line.startswith(f"{path}: ") and "expected one" in line
