@@ -347,7 +347,9 @@ class ClosedLoop:
         recorded = sc.participants.recorded is not None
         twin_trace = None if recorded else twin
         if twin_trace is None and self.compute_twin and not recorded:
-            twin_trace = simulate_participants(sc, episode_seed, mode="twin")
+            # Only as far as the episode went: the metrics read the twin at the episode's states
+            # alone, and the twin does not depend on the robot, so this is the full twin's prefix.
+            twin_trace = simulate_participants(sc, episode_seed, mode="twin", until=world.time)
         n = world.specs.count
         steps = len(rec["status"])
         return EpisodeHistory(

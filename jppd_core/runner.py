@@ -20,6 +20,7 @@ from jppd_core import config
 from jppd_core.history import EpisodeHistory
 from jppd_core.loop import ClosedLoop, Stack, build_stack
 from jppd_core.metrics import episode_metrics, latency_summary
+from jppd_core.sim import simulator_fingerprint
 from jppd_core.streams import episode_seed as derive_seed
 from jppd_core.summary import summarize
 
@@ -32,9 +33,13 @@ def atomic_write_text(path: Path, text: str) -> None:
 
 
 def episode_record(history: EpisodeHistory, scenario: config.Scenario, seed: int, episode: int) -> dict[str, Any]:
-    """The deterministic per-episode JSON object (metric names as in EVALUATION.md)."""
+    """The deterministic per-episode JSON object (metric names as in EVALUATION.md).
+
+    ``simulator`` is ``simulator_fingerprint()``: the code of the simulator that played it.
+    """
     record = {"scenario": scenario.name, "family": scenario.family, "planner": history.planner,
-              "seed": seed, "episode": episode, "episode_seed": history.episode_seed}
+              "seed": seed, "episode": episode, "episode_seed": history.episode_seed,
+              "simulator": simulator_fingerprint()}
     record.update(episode_metrics(history, scenario.metrics))
     return record
 

@@ -72,6 +72,35 @@ def swept_static_clearance(p0: np.ndarray, p1: np.ndarray, radius: float, static
     return best - radius
 
 
+def points_in_polygon(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
+    """``point_in_polygon`` for K points (K, 2) at once -> (K,) bool."""
+    x, y = p[:, 0, None], p[:, 1, None]
+    xs, ys = poly[:, 0], poly[:, 1]
+    xn, yn = np.roll(xs, -1), np.roll(ys, -1)
+    cond = (ys > y) != (yn > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xint = xs + (y - ys) * (xn - xs) / (yn - ys)
+    return np.count_nonzero(cond & (x < xint), axis=1) % 2 == 1
+
+
+def swept_static_clearances(p0: np.ndarray, p1: np.ndarray, radius: float, static_map: StaticMap) -> np.ndarray:
+    """``swept_static_clearance`` for K sweeps ``p0[k]`` -> ``p1[k]`` (K, 2) at once -> (K,) [m]."""
+    p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
+    p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
+    best = np.full(p0.shape[0], np.inf)
+    edges = static_map.all_segments()
+    if len(edges):
+        d = segment_segment_distance(p0[:, None], p1[:, None], edges[None, :, 0], edges[None, :, 1])
+        best = np.min(d, axis=1)
+    if len(static_map.discs):
+        c, r = static_map.discs[:, :2], static_map.discs[:, 2]
+        best = np.minimum(best, np.min(point_segment_distance(c[None], p0[:, None], p1[:, None]) - r, axis=1))
+    for poly in static_map.polygons:
+        inside = points_in_polygon(p0, poly) | points_in_polygon(p1, poly)
+        best = np.where(inside, np.minimum(best, -1.0), best)
+    return best - radius
+
+
 def closest_approach(d0: np.ndarray, dv: np.ndarray, h: float) -> np.ndarray:
     """Minimum over tau in [0, h] of ||d0 + dv * tau|| for relative positions/velocities (..., 2)."""
     vv = np.sum(dv * dv, axis=-1)

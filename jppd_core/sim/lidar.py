@@ -159,8 +159,30 @@ def visible(
     Returns:
         (N,) bool.
     """
-    o = np.asarray(observer, dtype=np.float64).reshape(2)
     q = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    o = np.broadcast_to(np.asarray(observer, dtype=np.float64).reshape(1, 2), q.shape)
+    return visible_pairs(o, q, target_radii, segments, discs)
+
+
+def visible_pairs(
+    observers: np.ndarray,
+    targets: np.ndarray,
+    target_radii: np.ndarray,
+    segments: np.ndarray | None,
+    discs: np.ndarray | None = None,
+) -> np.ndarray:
+    """``visible`` for P (observer, target) pairs at once, each pair with its own observer.
+
+    Args:
+        observers: (P, 2) [m] eye positions, world frame.
+        targets: (P, 2) [m] target centres; target_radii: (P,) [m].
+        segments, discs: as in ``visible``.
+
+    Returns:
+        (P,) bool, element for element what ``visible(observers[p], targets[p:p+1], ...)`` gives.
+    """
+    q = np.asarray(targets, dtype=np.float64).reshape(-1, 2)
+    o = np.asarray(observers, dtype=np.float64).reshape(-1, 2)
     r = np.asarray(target_radii, dtype=np.float64).reshape(-1)
     n = q.shape[0]
     if n == 0:
@@ -168,30 +190,32 @@ def visible(
     los = q - o
     dist = np.linalg.norm(los, axis=1)
     perp = np.stack([-los[:, 1], los[:, 0]], axis=1) / np.maximum(dist, 1e-12)[:, None]
-    ends = np.stack([q, q + r[:, None] * perp, q - r[:, None] * perp], axis=1)  # (N, 3, 2)
-    v = ends - o  # (N, 3, 2) sight vectors
+    ends = np.stack([q, q + r[:, None] * perp, q - r[:, None] * perp], axis=1)  # (P, 3, 2)
+    v = ends - o[:, None, :]  # (P, 3, 2) sight vectors
     clear = np.ones((n, 3), dtype=bool)
 
     sg = _as_segments(segments)
     if len(sg):
         p, e = sg[:, 0], sg[:, 1] - sg[:, 0]  # (S, 2)
-        w = p - o
-        vx, vy = v[..., 0, None], v[..., 1, None]  # (N, 3, 1)
-        denom = vx * e[:, 1] - vy * e[:, 0]  # (N, 3, S) v x e
+        wx = p[None, :, 0] - o[:, 0, None]  # (P, S) observer -> segment start
+        wy = p[None, :, 1] - o[:, 1, None]
+        vx, vy = v[..., 0, None], v[..., 1, None]  # (P, 3, 1)
+        denom = vx * e[:, 1] - vy * e[:, 0]  # (P, 3, S) v x e
         ok = np.abs(denom) > _PARALLEL_EPS
         safe = np.where(ok, denom, 1.0)
-        t = (w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]) / safe  # along the sight line
-        u = (w[:, 0] * vy - w[:, 1] * vx) / safe  # along the segment
+        t = (wx * e[:, 1] - wy * e[:, 0])[:, None, :] / safe  # along the sight line
+        u = (wx[:, None, :] * vy - wy[:, None, :] * vx) / safe  # along the segment
         blocked = ok & (t >= 0.0) & (t <= 1.0) & (u >= 0.0) & (u <= 1.0)
         clear &= ~blocked.any(axis=-1)
 
     dc = _as_discs(discs)
     if len(dc):
-        cmo = dc[:, :2] - o  # (D, 2)
-        vv = np.maximum(np.sum(v * v, axis=-1), 1e-300)[..., None]  # (N, 3, 1)
-        s = np.clip((v[..., 0, None] * cmo[:, 0] + v[..., 1, None] * cmo[:, 1]) / vv, 0.0, 1.0)
-        dx = o[0] + s * v[..., 0, None] - dc[:, 0]
-        dy = o[1] + s * v[..., 1, None] - dc[:, 1]
+        cmx = dc[None, :, 0] - o[:, 0, None]  # (P, D)
+        cmy = dc[None, :, 1] - o[:, 1, None]
+        vv = np.maximum(np.sum(v * v, axis=-1), 1e-300)[..., None]  # (P, 3, 1)
+        s = np.clip((v[..., 0, None] * cmx[:, None, :] + v[..., 1, None] * cmy[:, None, :]) / vv, 0.0, 1.0)
+        dx = o[:, 0, None, None] + s * v[..., 0, None] - dc[:, 0]
+        dy = o[:, 1, None, None] + s * v[..., 1, None] - dc[:, 1]
         clear &= ~(dx * dx + dy * dy < dc[:, 2] ** 2).any(axis=-1)
 
     return clear.any(axis=1)

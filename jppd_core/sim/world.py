@@ -19,11 +19,17 @@ from typing import Any
 
 import numpy as np
 import pymunk
+import pymunk.batch
 
 from jppd_core import config
 from jppd_core.shortest_path import shortest_path_length
 from jppd_core.sim import lidar as lidar_model
-from jppd_core.sim.geometry import closest_approach, point_segment_distance, swept_static_clearance
+from jppd_core.sim.geometry import (
+    closest_approach,
+    point_segment_distance,
+    swept_static_clearance,
+    swept_static_clearances,
+)
 from jppd_core.sim.layout import build_static_map, obstacle_segments
 from jppd_core.sim.orca import orca_velocities
 from jppd_core.sim.population import ParticipantSpecs, draw_participants
@@ -58,6 +64,25 @@ ACCEL_LIMIT_MPS2 = {"pedestrian": 1.5, "obstacle": 1.5, "cart": 1.0, "wheelchair
 ROBOT_RESPONSIBILITY = 0.5  # participants expect the robot to do its half, as with each other
 STANDING_SPEED = 0.1  # [m/s] below this the robot is seen as standing
 SPAWN_CLEARANCE_M = 0.2  # [m] a participant enters only when its spawn point is this clear of everyone
+
+
+# Every body of the space is read and written in one ``pymunk.batch`` call per substep instead of
+# one attribute access per body. Rows: 0 the robot, 1 + i participant i (``World._index_bodies``).
+_BF = pymunk.batch.BodyFields
+_READ_FIELDS = _BF.ANGLE | _BF.POSITION | _BF.VELOCITY | _BF.ANGULAR_VELOCITY
+_VEL_FIELDS = _BF.VELOCITY | _BF.ANGULAR_VELOCITY
+_POS_VEL_FIELDS = _BF.POSITION | _BF.VELOCITY | _BF.ANGULAR_VELOCITY
+
+
+def _columns(fields: pymunk.batch.BodyFields) -> tuple[int, dict[str, slice]]:
+    layout = pymunk.batch.get_body_layout(fields)
+    cols = {f.name: slice(layout[f][0], layout[f][0] + layout[f][1]) for f in _BF if f in fields and f is not _BF.BODY_ID}
+    return layout.float_stride, cols
+
+
+_READ_STRIDE, _READ_COLS = _columns(_READ_FIELDS)
+_VEL_STRIDE, _VEL_COLS = _columns(_VEL_FIELDS)
+_PV_STRIDE, _PV_COLS = _columns(_POS_VEL_FIELDS)
 
 
 def _count_contact(arbiter: pymunk.Arbiter, space: pymunk.Space, data: dict) -> None:
@@ -119,6 +144,10 @@ class World:
         # Parked outside the arena beyond anyone's sensing range (and behind the boundary walls).
         far = 10.0 * (w + h) + 100.0
         self.parking = np.array([-far, -far])
+        self._edges = self.static_map.all_segments()  # (S', 2, 2) walls and polygon edges
+        # Scratch buffers of the batched body reads and writes (not part of a snapshot).
+        self._batch_buffers = (pymunk.batch.Buffer(), pymunk.batch.Buffer())
+        self._state_cache: tuple[np.ndarray, np.ndarray] | None = None
         self._ready = False
 
     # ------------------------------------------------------------------------------ lifecycle
@@ -150,6 +179,8 @@ class World:
             sc, self.episode_seed, keep, self.static_map, self.time_limit + warmup
         )
         self._build_space()
+        self._index_bodies()
+        self._prepare_arrays()
         self.scripted = self.specs.scripted
         self.scripted_rows = np.arange(self.specs.count - self.specs.scripted_count, self.specs.count)
         self.recorded = self.specs.recorded  # replayed pedestrians: rows just before the scripted ones
@@ -184,6 +215,37 @@ class World:
         self._odom_rng = stream(self.episode_seed, "sensor/odometry")
         self._ready = True
         self._update_activity()
+
+    def _prepare_arrays(self) -> None:
+        """Per-participant schedules as padded arrays, so each cycle works on all rows at once."""
+        sp = self.specs
+        n = sp.count
+        models = np.array(sp.motion_models, dtype=object).reshape(n)
+        self._timed = np.isin(models, ("scripted", "recorded")).astype(bool)  # driven by time
+        self._is_scripted_model = (models == "scripted").astype(bool)
+        self._is_recorded_model = (models == "recorded").astype(bool)
+        self._orca_rows = np.concatenate([[False], models == "orca"]).astype(bool)
+        self._sf_rows = np.concatenate([[False], models == "social_force"]).astype(bool)
+        counts = np.array([len(g) for g in sp.goals], dtype=np.int64).reshape(n)
+        goals = np.zeros((n, max(1, int(counts.max(initial=0))), 2))
+        for i, g in enumerate(sp.goals):
+            goals[i, : len(g)] = g
+        self._goal_counts = counts
+        self._goals = goals  # (N, G, 2) [m], rows padded with zeros beyond their count
+        self._final = np.array([self._final_index(i) if counts[i] else 0 for i in range(n)], dtype=np.int64)
+        p_max = max(1, max((len(p) for p in sp.pauses), default=0))
+        pauses = np.full((n, p_max, 2), np.inf)  # padding: a window that never opens
+        for i, p in enumerate(sp.pauses):
+            if len(p):
+                pauses[i, : len(p)] = p
+        self._pauses = pauses  # (N, P, 2) [s]
+        at_goal = np.array(sp.at_goal, dtype=object).reshape(n)
+        self._leaves = (at_goal == "leave").astype(bool)
+        self._new_goal = (at_goal == "new_goal").astype(bool)
+        self._corridor = (np.array(sp.behaviours, dtype=object).reshape(n) == "corridor_following").astype(bool)
+        groups = np.asarray(sp.groups)
+        self._mates = (groups[:, None] == groups[None, :]) & (groups >= 0)[:, None]  # (N, N)
+        np.fill_diagonal(self._mates, False)
 
     def _build_space(self) -> None:
         space = pymunk.Space()
@@ -243,6 +305,7 @@ class World:
             self.robot_body.position = tuple(self.route.start)
         self.robot_shape.filter = pymunk.ShapeFilter()
         self.space.reindex_shapes_for_body(self.robot_body)
+        self._state_cache = None
         self.odometry_pose = np.array([*self.robot_position, self.robot_body.angle])
 
     # ------------------------------------------------------------------------------- accessors
@@ -265,33 +328,83 @@ class World:
 
     def participant_positions(self) -> np.ndarray:
         """(N, 2) [m] world-frame positions of every participant (active or not)."""
-        return np.array([b.position for b in self.bodies], dtype=float).reshape(-1, 2)
+        return self._body_state()[0][1:].copy()
 
     def participant_velocities(self) -> np.ndarray:
         """(N, 2) [m/s]; zero for inactive participants."""
-        v = np.array([b.velocity for b in self.bodies], dtype=float).reshape(-1, 2)
+        v = self._body_state()[1][1:].copy()
         v[~self.active] = 0.0
         return v
 
+    # ------------------------------------------------------------------- bodies in one batch
+    def _index_bodies(self) -> None:
+        """Map pymunk's body iteration order to rows (0: robot, 1 + i: participant i).
+
+        ``pymunk.batch`` reads and writes every body of the space in one call, in the space's own
+        order; the space's static body sits somewhere in it and is written back unchanged.
+        """
+        ids = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, _BF.BODY_ID, ids)
+        order = np.frombuffer(ids.int_buf(), dtype=np.uintp)
+        row_of = {b.id: r for r, b in enumerate([self.robot_body, *self.bodies])}
+        rows = np.array([row_of.get(int(k), -1) for k in order], dtype=np.int64)
+        self._batch_slots = np.flatnonzero(rows >= 0)  # positions in pymunk's order ...
+        self._batch_rows = rows[self._batch_slots]  # ... and the rows they hold
+        self._batch_count = len(rows)
+        self._state_cache = None
+
+    def _read_bodies(self) -> np.ndarray:
+        """(1 + N, _READ_STRIDE) [rad, m, m/s, rad/s] every body's angle, position, velocity and
+        angular velocity (columns ``_READ_COLS``), rows as in ``_index_bodies``; one batch call."""
+        buf = self._batch_buffers[0]
+        buf.clear()
+        pymunk.batch.get_space_bodies(self.space, _READ_FIELDS, buf)
+        raw = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self._batch_count, _READ_STRIDE)
+        out = np.empty((len(self._batch_rows), _READ_STRIDE))
+        out[self._batch_rows] = raw[self._batch_slots]
+        return out
+
+    def _write_bodies(self, records: np.ndarray, fields: pymunk.batch.BodyFields, stride: int) -> None:
+        """Set every body from ``records`` (1 + N, stride) in the layout of ``fields``; one call.
+
+        The space's static body, never moved, gets zeros (its position, velocity and spin).
+        Writing a body's own position or velocity back is exact (pymunk stores the doubles).
+        """
+        raw = np.zeros((self._batch_count, stride))
+        raw[self._batch_slots] = records[self._batch_rows]
+        buf = self._batch_buffers[1]
+        buf.set_float_buf(raw.tobytes())
+        pymunk.batch.set_space_bodies(self.space, fields, buf)
+        self._state_cache = None
+
+    def _body_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (1 + N, 2) [m] and velocities (1 + N, 2) [m/s], row 0 the robot; read once
+        and cached until a body is written or the space steps."""
+        if self._state_cache is None:
+            st = self._read_bodies()
+            self._state_cache = (st[:, _READ_COLS["POSITION"]], st[:, _READ_COLS["VELOCITY"]])
+        return self._state_cache
+
     # ----------------------------------------------------------------------------- activity
     def _update_activity(self) -> None:
-        sp = self.specs
         t = self.time + self.warmup
-        recorded_active = self._recorded_state(self.time)[2] if self.recorded is not None else None
-        for i in range(sp.count):
-            should = (not self.left[i]) and (sp.motion_models[i] == "scripted" or t >= sp.spawn_times[i])
-            if sp.motion_models[i] == "recorded":  # present only while recorded
-                should = bool(recorded_active[i - self.recorded_rows[0]])
-            timed = sp.motion_models[i] in ("scripted", "recorded")
-            if should and not self.active[i] and not timed and self._spawn_blocked(i):
-                should = False  # someone stands on the spawn point: enter once it is clear
-            if should and not self.active[i]:
+        should = ~self.left & (self._is_scripted_model | (t >= self.specs.spawn_times))
+        if self.recorded is not None:  # present only while recorded
+            should[self.recorded_rows] = self._recorded_state(self.time)[2]
+        # Only the rows that change are visited, in index order as before: an entry made earlier
+        # in this pass counts for the spawn check of a later row.
+        for i in np.flatnonzero(should != self.active):
+            timed = bool(self._timed[i])
+            if should[i] and not timed and self._spawn_blocked(i):
+                continue  # someone stands on the spawn point: enter once it is clear
+            if should[i]:
                 self.active[i] = True
                 self.shapes[i].filter = pymunk.ShapeFilter(group=1) if timed else pymunk.ShapeFilter()
-            elif not should and self.active[i]:
+            else:
                 self.active[i] = False
                 self.shapes[i].filter = NOTHING
                 self.bodies[i].velocity = (0.0, 0.0)
+                self._state_cache = None
 
     def _spawn_blocked(self, i: int) -> bool:
         """True when participant i's spawn disc is within SPAWN_CLEARANCE_M of the robot or anyone present.
@@ -299,7 +412,7 @@ class World:
         Without this a participant could appear on top of the robot (or another person) from
         behind a door or a corner: a collision no planner could avoid or cause.
         """
-        p = np.asarray(self.bodies[i].position, float)
+        p = self._body_state()[0][i + 1].copy()
         r = self.specs.radii[i] + SPAWN_CLEARANCE_M
         if self.robot_present and np.linalg.norm(p - self.robot_position) < r + self.scenario.robot.radius:
             return True
@@ -311,82 +424,90 @@ class World:
 
     # ------------------------------------------------------------------------------ perception
     def _participant_perception(self, pos: np.ndarray, vel: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """(N + 1, N + 1) bool: row i perceives column j; row/column 0 is the robot."""
+        """(N + 1, N + 1) bool: row i perceives column j; row/column 0 is the robot.
+
+        All observer-target pairs at once: range, field of view (around the walking direction
+        and around the next target) or proximity, then line of sight for the candidate pairs.
+        """
         sp = self.specs
         n = sp.count
         perceives = np.zeros((n + 1, n + 1), bool)
+        obs = np.flatnonzero(self.active & sp.reactive)  # observers (participant indices)
+        if not len(obs):
+            return perceives
         present = np.concatenate([[self.robot_present], self.active])
-        discs = self.static_map.discs
-        edges = self.static_map.all_segments()
-        for i in range(n):
-            if not (self.active[i] and sp.reactive[i]):
-                continue
-            me = pos[i + 1]
-            offsets = pos - me
-            dist = np.linalg.norm(offsets, axis=1)
-            edge = dist - radii - radii[i + 1]
-            in_range = present & (dist - radii <= sp.sensing_range[i])
-            in_range[i + 1] = False
-            if sp.inattentive[i]:
-                in_range[0] = False
-            if not in_range.any():
-                continue
-            # In view of where one walks or where one is about to turn (the next target), so a
-            # turn toward a new goal does not walk blindly into someone behind.
-            bearing = np.arctan2(offsets[:, 1], offsets[:, 0])
-            in_view = edge <= PROXIMITY_AWARENESS_M
-            for head in (self.headings[i], self.target_headings[i]):
-                ang = np.abs((bearing - head + np.pi) % (2 * np.pi) - np.pi)
-                in_view |= ang <= sp.fov[i] / 2
-            cand = np.flatnonzero(in_range & in_view)
-            if len(cand):
-                seen = lidar_model.visible(me, pos[cand], radii[cand], edges, discs)
-                perceives[i + 1, cand[seen]] = True
+        me = pos[obs + 1]  # (R, 2)
+        ox = pos[None, :, 0] - me[:, 0, None]  # (R, N + 1) offsets to everyone
+        oy = pos[None, :, 1] - me[:, 1, None]
+        dist = np.sqrt(ox * ox + oy * oy)
+        edge = dist - radii[None, :] - radii[obs + 1][:, None]
+        in_range = present[None, :] & (dist - radii[None, :] <= sp.sensing_range[obs][:, None])
+        in_range[np.arange(len(obs)), obs + 1] = False
+        in_range[:, 0] &= ~sp.inattentive[obs]
+        # In view of where one walks or where one is about to turn (the next target), so a
+        # turn toward a new goal does not walk blindly into someone behind.
+        bearing = np.arctan2(oy, ox)
+        half_fov = (sp.fov[obs] / 2)[:, None]
+        in_view = edge <= PROXIMITY_AWARENESS_M
+        for head in (self.headings[obs], self.target_headings[obs]):
+            ang = np.abs((bearing - head[:, None] + np.pi) % (2 * np.pi) - np.pi)
+            in_view |= ang <= half_fov
+        r_idx, cols = np.nonzero(in_range & in_view)
+        if len(r_idx):
+            seen = lidar_model.visible_pairs(me[r_idx], pos[cols], radii[cols], self._edges, self.static_map.discs)
+            perceives[obs[r_idx[seen]] + 1, cols[seen]] = True
         return perceives
 
     def _preferred_velocities(self, pos: np.ndarray, perceives: np.ndarray) -> np.ndarray:
         """(N, 2) [m/s] what each reactive participant would like to do, from its schedule."""
         sp = self.specs
         t = self.time
-        pref = np.zeros((sp.count, 2))
-        for i in range(sp.count):
-            if not (self.active[i] and sp.reactive[i]):
-                continue
-            goals = sp.goals[i]
-            last = self._final_index(i)
-            p = pos[i + 1]
-            while self.goal_index[i] < last and np.linalg.norm(goals[self.goal_index[i]] - p) < GOAL_REACHED_M + sp.radii[i]:
-                self.goal_index[i] += 1
-            target = goals[self.goal_index[i]]
-            to_target = target - p
-            d = float(np.linalg.norm(to_target))
-            if self.goal_index[i] == last and d < GOAL_REACHED_M + sp.radii[i]:
-                if sp.at_goal[i] == "leave":
-                    self.left[i] = True
-                continue  # stop (or leave) at the final goal
-            speed = sp.pref_speeds[i]
-            pauses = sp.pauses[i]
-            if len(pauses) and np.any((pauses[:, 0] <= t) & (t < pauses[:, 1])):
-                continue
-            if self.goal_index[i] == last and sp.at_goal[i] != "new_goal":
-                speed = min(speed, d / 1.0)  # arrive gently at a final goal
-            direction = to_target / max(d, 1e-9)
-            if sp.behaviours[i] == "corridor_following" and d > 1.0:
-                # Keep to the right: aim at a point beside the target (two-way corridor flow).
-                right = np.array([direction[1], -direction[0]])
-                aim = to_target + LANE_OFFSET_M * right
-                direction = aim / float(np.linalg.norm(aim))
-            if sp.groups[i] >= 0:
-                mates = np.flatnonzero((sp.groups == sp.groups[i]) & perceives[i + 1, 1:])
-                if len(mates):
-                    pull = pos[mates + 1].mean(axis=0) - p
-                    direction = direction + 0.3 * pull / max(1.0, float(np.linalg.norm(pull)))
-                    direction = direction / max(float(np.linalg.norm(direction)), 1e-9)
-            if sp.yield_distance[i] > 0 and perceives[i + 1, 0]:
-                gap = float(np.linalg.norm(pos[0] - p)) - self.scenario.robot.radius - sp.radii[i]
-                speed *= float(np.clip(gap / sp.yield_distance[i] - 0.5, 0.0, 1.0))
-            pref[i] = speed * direction
-        return pref
+        n = sp.count
+        rows = np.arange(n)
+        p = pos[1:]
+        todo = self.active & sp.reactive & (self._goal_counts > 0)
+        reach = GOAL_REACHED_M + sp.radii
+        last = self._final
+        while True:  # pass every target already reached (normally none, rarely more than one)
+            g = self._goals[rows, self.goal_index] - p
+            d = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1])
+            advance = todo & (self.goal_index < last) & (d < reach)
+            if not advance.any():
+                break
+            self.goal_index = self.goal_index + advance
+        to_target = g
+        final = self.goal_index == last
+        arrived = todo & final & (d < reach)
+        self.left |= arrived & self._leaves  # the others stop at their final goal
+        paused = np.any((self._pauses[:, :, 0] <= t) & (t < self._pauses[:, :, 1]), axis=1)
+        walking = todo & ~arrived & ~paused
+        speed = np.where(final & ~self._new_goal, np.minimum(sp.pref_speeds, d / 1.0), sp.pref_speeds)  # arrive gently
+        direction = to_target / np.maximum(d, 1e-9)[:, None]
+        corridor = self._corridor & (d > 1.0)
+        if corridor.any():
+            # Keep to the right: aim at a point beside the target (two-way corridor flow).
+            right = np.stack([direction[:, 1], -direction[:, 0]], axis=1)
+            aim = to_target + LANE_OFFSET_M * right
+            aim_len = np.sqrt(aim[:, 0] * aim[:, 0] + aim[:, 1] * aim[:, 1])
+            direction = np.where(corridor[:, None], aim / np.where(corridor, aim_len, 1.0)[:, None], direction)
+        mates = self._mates & perceives[1:, 1:]  # (N, N) perceived members of one's own group
+        k = mates.sum(axis=1)
+        grouped = k > 0
+        if grouped.any():
+            centre = np.where(mates[:, :, None], p[None, :, :], 0.0).sum(axis=1) / np.maximum(k, 1)[:, None]
+            pull = centre - p
+            pull_len = np.sqrt(pull[:, 0] * pull[:, 0] + pull[:, 1] * pull[:, 1])
+            pulled = direction + 0.3 * pull / np.maximum(1.0, pull_len)[:, None]
+            pulled_len = np.sqrt(pulled[:, 0] * pulled[:, 0] + pulled[:, 1] * pulled[:, 1])
+            pulled = pulled / np.maximum(pulled_len, 1e-9)[:, None]
+            direction = np.where(grouped[:, None], pulled, direction)
+        yielding = (sp.yield_distance > 0) & perceives[1:, 0]
+        if yielding.any():
+            off = pos[0][None, :] - p
+            gap = np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]) - self.scenario.robot.radius - sp.radii
+            factor = np.clip(gap / np.where(yielding, sp.yield_distance, 1.0) - 0.5, 0.0, 1.0)
+            speed = np.where(yielding, speed * factor, speed)
+        return np.where(walking[:, None], speed[:, None] * direction, 0.0)
 
     def _final_index(self, i: int) -> int:
         """Index in ``goals[i]`` of the last target: all of them for new_goal, else the first goal."""
@@ -400,18 +521,21 @@ class World:
         sp = self.specs
         if not sp.count:
             return
-        pos = np.concatenate([self.robot_position[None], self.participant_positions()])
-        vel = np.concatenate([self.robot_velocity[None], self.participant_velocities()])
+        body_pos, body_vel = self._body_state()
+        pos = body_pos.copy()
+        vel = body_vel.copy()
+        vel[1:][~self.active] = 0.0
         radii = np.concatenate([[self.scenario.robot.radius], sp.radii])
         # People keep a little personal space: avoidance uses padded radii, physics the true ones
         # (ORCA puts velocities on the velocity-obstacle boundary, i.e. exactly grazing).
         padded = radii + PERSONAL_SPACE_M
-        for i in range(sp.count):
-            if len(sp.goals[i]):
-                g = sp.goals[i][self.goal_index[i]] - pos[i + 1]
-                self.target_headings[i] = math.atan2(g[1], g[0])
-            speed = float(np.linalg.norm(vel[i + 1]))
-            self.headings[i] = math.atan2(vel[i + 1, 1], vel[i + 1, 0]) if speed > 0.05 else self.target_headings[i]
+        has_goal = self._goal_counts > 0
+        if has_goal.any():
+            g = self._goals[np.arange(sp.count), self.goal_index] - pos[1:]
+            self.target_headings = np.where(has_goal, np.arctan2(g[:, 1], g[:, 0]), self.target_headings)
+        v = vel[1:]
+        speed = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
+        self.headings = np.where(speed > 0.05, np.arctan2(v[:, 1], v[:, 0]), self.target_headings)
         perceives = self._participant_perception(pos, vel, radii)
         pref = self._preferred_velocities(pos, perceives)
         moving = np.linalg.norm(pref, axis=1) > 0
@@ -424,12 +548,11 @@ class World:
         # stands still will not, so they go round it on their own.
         robot_moving = float(np.linalg.norm(vel[0])) >= STANDING_SPEED
         responsibility[:, 0] = ROBOT_RESPONSIBILITY if robot_moving else 1.0
-        for i in np.flatnonzero(sp.yield_distance > 0):
-            responsibility[i + 1, 0] = 1.0  # yielding participants take the whole avoidance
+        responsibility[1:, 0][sp.yield_distance > 0] = 1.0  # yielding participants take the whole avoidance
         max_speeds = np.concatenate([[0.0], sp.max_speeds])
         act = np.concatenate([[False], self.active & sp.reactive & ~self.left])
-        orca_rows = act & np.array([False] + [m == "orca" for m in sp.motion_models])
-        sf_rows = act & np.array([False] + [m == "social_force" for m in sp.motion_models])
+        orca_rows = act & self._orca_rows
+        sf_rows = act & self._sf_rows
         # Everyone present is a potential neighbour; the robot row is always in the set (the
         # twin hides it through ``perceives`` alone) so the twin takes the same arithmetic path.
         present = np.concatenate([[True], self.active & ~self.left])
@@ -463,6 +586,10 @@ class World:
         ``min_clearance`` (N,) [m] closest approach to each participant within every substep
         (+inf when inactive or the robot is absent), ``min_static_clearance`` [m],
         ``executed`` (3,) the executed (vx, vy, yaw rate) and ``rejected_non_finite``.
+
+        Each substep sets every body's velocity (and the timed bodies' positions) in one batched
+        write, reads the bodies back in one batched read when the robot is present, and steps the
+        space; the clearances of all substeps are computed together at the end of the cycle.
         """
         if not self._ready:
             raise RuntimeError("World.step() called before reset()")
@@ -478,40 +605,73 @@ class World:
         min_static = np.inf
         forward = float(np.linalg.norm(out.velocity))
         sign = 1.0 if forward == 0 or float(out.velocity @ [math.cos(self.robot_heading), math.sin(self.robot_heading)]) >= 0 else -1.0
+        present = self.robot_present
+        unicycle = self.limits.kinematics == "unicycle"
+        timed = self.recorded is not None or self.scripted is not None
+        # What every substep writes: velocities of all bodies (the bodies nobody drives keep the
+        # values read here: zero for the absent, whom nothing touches), spin of the robot.
+        start = self._read_bodies()
+        vcol, wcol, pcol = _PV_COLS["VELOCITY"], _PV_COLS["ANGULAR_VELOCITY"], _PV_COLS["POSITION"]
+        template = np.empty((n + 1, _PV_STRIDE))
+        template[:, pcol] = start[:, _READ_COLS["POSITION"]]
+        template[:, vcol] = start[:, _READ_COLS["VELOCITY"]]
+        template[:, wcol] = start[:, _READ_COLS["ANGULAR_VELOCITY"]]
+        driven = np.flatnonzero(self.active & ~self._timed)
+        template[driven + 1, vcol] = self.decided_velocities[driven]
+        if present:
+            template[0, wcol] = out.yaw_rate
+            if not unicycle:
+                template[0, vcol] = out.velocity
+        else:
+            template[0, vcol] = 0.0
+            template[0, wcol] = 0.0
+        act = np.flatnonzero(self.active)
+        if present:
+            p_r = np.empty((self.substeps, 2))
+            v_r = np.empty((self.substeps, 2))
+            p_p = np.empty((self.substeps, len(act), 2))
+            v_p = np.empty((self.substeps, len(act), 2))
+        fields, stride = (_POS_VEL_FIELDS, _PV_STRIDE) if timed else (_VEL_FIELDS, _VEL_STRIDE)
+        vel_only = np.empty((n + 1, _VEL_STRIDE))
         for s in range(self.substeps):
             t_sub = self.time + s * h
-            if self.robot_present:
-                if self.limits.kinematics == "unicycle":
-                    a = self.robot_body.angle
-                    v_r = sign * forward * np.array([math.cos(a), math.sin(a)])
-                else:
-                    v_r = out.velocity
-                self.robot_body.velocity = tuple(v_r)
-                self.robot_body.angular_velocity = out.yaw_rate
-            else:
-                self.robot_body.velocity = (0.0, 0.0)
-                self.robot_body.angular_velocity = 0.0
-            for i in np.flatnonzero(self.active):
-                if self.specs.motion_models[i] not in ("scripted", "recorded"):
-                    self.bodies[i].velocity = tuple(self.decided_velocities[i])
+            rec = template.copy()
+            if present:
+                st = self._read_bodies() if s else start
+                rec[:, pcol] = st[:, _READ_COLS["POSITION"]]
+                if unicycle:
+                    a = float(st[0, _READ_COLS["ANGLE"]][0])
+                    rec[0, vcol] = sign * forward * np.array([math.cos(a), math.sin(a)])
+            elif timed and s:
+                rec[:, pcol] = self._read_bodies()[:, _READ_COLS["POSITION"]]
             if self.recorded is not None:
-                self._place_recorded(t_sub)
+                pos_r, vel_r, act_r = self._recorded_state(t_sub)
+                rec[self.recorded_rows + 1, pcol] = pos_r
+                rec[self.recorded_rows + 1, vcol] = np.where(act_r[:, None], vel_r, 0.0)
             if self.scripted is not None:
                 pos_s, vel_s = self._scripted_state(s)
-                for k, row in enumerate(self.scripted_rows):
-                    self.bodies[row].position = tuple(pos_s[k])
-                    self.bodies[row].velocity = tuple(vel_s[k])
-            if self.robot_present:
-                p_r = self.robot_position
-                v_r = self.robot_velocity
-                act = np.flatnonzero(self.active)
-                if len(act):
-                    pos = self.participant_positions()[act]
-                    vel = np.array([self.bodies[i].velocity for i in act], dtype=float).reshape(-1, 2)
-                    d = closest_approach(p_r - pos, v_r - vel, h) - self.scenario.robot.radius - self.specs.radii[act]
-                    min_clear[act] = np.minimum(min_clear[act], d)
-                min_static = min(min_static, swept_static_clearance(p_r, p_r + v_r * h, self.scenario.robot.radius, self.static_map))
+                rec[self.scripted_rows + 1, pcol] = pos_s
+                rec[self.scripted_rows + 1, vcol] = vel_s
+            if timed:
+                self._write_bodies(rec, fields, stride)
+            else:
+                vel_only[:, _VEL_COLS["VELOCITY"]] = rec[:, vcol]
+                vel_only[:, _VEL_COLS["ANGULAR_VELOCITY"]] = rec[:, wcol]
+                self._write_bodies(vel_only, fields, stride)
+            if present:
+                p_r[s] = rec[0, pcol]
+                v_r[s] = rec[0, vcol]
+                p_p[s] = rec[act + 1, pcol]
+                v_p[s] = rec[act + 1, vcol]
             self.space.step(h)
+        self._state_cache = None
+        if present:
+            if len(act):
+                d = closest_approach(p_r[:, None, :] - p_p, v_r[:, None, :] - v_p, h) \
+                    - self.scenario.robot.radius - self.specs.radii[act]
+                min_clear[act] = d.min(axis=0)
+            min_static = float(np.min(swept_static_clearances(p_r, p_r + v_r * h, self.scenario.robot.radius,
+                                                               self.static_map)))
         self.cycle += 1
         if self.recorded is not None:  # exactly the recording at the new time, not p + v h rounded
             self._place_recorded(self.time)
@@ -534,9 +694,14 @@ class World:
     def _place_recorded(self, t: float) -> None:
         """Put the recorded bodies where the recording says at ``t`` (zero velocity when absent)."""
         pos, vel, act = self._recorded_state(t)
-        for k, row in enumerate(self.recorded_rows):
-            self.bodies[row].position = tuple(pos[k])
-            self.bodies[row].velocity = tuple(vel[k]) if act[k] else (0.0, 0.0)
+        st = self._read_bodies()
+        rec = np.empty((len(st), _PV_STRIDE))
+        rec[:, _PV_COLS["POSITION"]] = st[:, _READ_COLS["POSITION"]]
+        rec[:, _PV_COLS["VELOCITY"]] = st[:, _READ_COLS["VELOCITY"]]
+        rec[:, _PV_COLS["ANGULAR_VELOCITY"]] = st[:, _READ_COLS["ANGULAR_VELOCITY"]]
+        rec[self.recorded_rows + 1, _PV_COLS["POSITION"]] = pos
+        rec[self.recorded_rows + 1, _PV_COLS["VELOCITY"]] = np.where(act[:, None], vel, 0.0)
+        self._write_bodies(rec, _POS_VEL_FIELDS, _PV_STRIDE)
 
     def _scripted_state(self, substep: int) -> tuple[np.ndarray, np.ndarray]:
         """Scripted obstacles' (C, 2) positions and velocities at ``substep`` of this cycle."""
@@ -581,8 +746,7 @@ class World:
         pos, vel = self.participant_positions(), self.participant_velocities()
         act = np.flatnonzero(self.active)
         discs = np.concatenate([self.static_map.discs, np.column_stack([pos[act], self.specs.radii[act]])])
-        edges = self.static_map.all_segments()
-        angles, ranges = lidar_model.simulate_scan(true_pos, heading, sc.sensors.lidar, discs, edges, self._lidar_rng)
+        angles, ranges = lidar_model.simulate_scan(true_pos, heading, sc.sensors.lidar, discs, self._edges, self._lidar_rng)
         scan = LidarScan(stamp=t, angles=angles + (loc_heading - frame.yaw), ranges=ranges,
                          range_min=sc.sensors.lidar.range_min, range_max=sc.sensors.lidar.range_max)
         det = self._detect(true_pos, pos, act)
@@ -609,25 +773,24 @@ class World:
         cand = act[dist <= self.scenario.sensors.detection_range]
         if not len(cand):
             return np.zeros(0, np.int64)
-        seen = lidar_model.visible(origin, pos[cand], radii[cand], self.static_map.all_segments(), self.static_map.discs)
-        out = []
-        for j, ok in zip(cand, seen):
-            if not ok:
-                continue
-            # Another participant hides j when it covers most of the line of sight to j's centre.
-            d_j = np.linalg.norm(pos[j] - origin)
-            others = act[act != j]
-            if len(others):
-                closer = np.linalg.norm(pos[others] - origin, axis=1) < d_j
-                gap = point_segment_distance(pos[others], origin[None], pos[j][None])
-                if np.any(closer & (gap < 0.8 * radii[others])):
-                    continue
-            out.append(j)
-        return np.array(out, dtype=np.int64)
+        seen = lidar_model.visible(origin, pos[cand], radii[cand], self._edges, self.static_map.discs)
+        vis = cand[seen]
+        if not len(vis) or len(act) < 2:
+            return vis.astype(np.int64)
+        # Another participant hides j when it covers most of the line of sight to j's centre:
+        # all (visible j, other k) pairs at once.
+        d_j = np.linalg.norm(pos[vis] - origin, axis=1)  # (J,)
+        d_k = np.linalg.norm(pos[act] - origin, axis=1)  # (A,)
+        closer = d_k[None, :] < d_j[:, None]
+        gap = point_segment_distance(pos[act][None, :, :], origin[None, None, :], pos[vis][:, None, :])  # (J, A)
+        hides = closer & (gap < 0.8 * radii[act][None, :]) & (act[None, :] != vis[:, None])
+        return vis[~np.any(hides, axis=1)].astype(np.int64)
 
     # --------------------------------------------------------------------- snapshot / restore
-    _STATIC = ("scenario", "static_map", "_segments", "limits", "specs", "scripted", "_scripted_cache", "recorded",
-               "jitter", "accel_limits")
+    _STATIC = ("scenario", "static_map", "_segments", "_edges", "limits", "specs", "scripted", "_scripted_cache",
+               "recorded", "jitter", "accel_limits", "_batch_buffers", "_timed", "_is_scripted_model",
+               "_is_recorded_model", "_orca_rows", "_sf_rows", "_goal_counts", "_goals", "_final", "_pauses",
+               "_leaves", "_new_goal", "_corridor", "_mates")
 
     def snapshot(self) -> dict[str, Any]:
         """A deep copy of every mutable part of the world (physics, schedules, streams)."""
@@ -637,5 +800,6 @@ class World:
     def restore(self, snapshot: dict[str, Any]) -> None:
         """Return the world to ``snapshot`` (which stays valid for further restores)."""
         self.__dict__.update(copy.deepcopy(snapshot))
+        self._index_bodies()  # the copied space has new bodies (new ids)
 
 

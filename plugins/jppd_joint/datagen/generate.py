@@ -23,6 +23,7 @@ from jppd_core import config
 from jppd_core.errors import UserError
 from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.scenario_loading import load_scenario
+from jppd_core.sim import simulator_fingerprint
 
 from .expert import PrivilegedExpert
 from .recording import episode_arrays, write_episode
@@ -140,7 +141,8 @@ def run_episode(plan: EpisodePlan, out: str) -> dict[str, Any]:
     name = f"episodes/{plan.index:06d}.npz"
     write_episode(Path(out) / name, arrays)
     return {"index": plan.index, "file": name, "scenario": scenario.name, "family": plan.family,
-            "episode_seed": plan.episode_seed, "expert": plan.expert, "holonomic": plan.holonomic,
+            "episode_seed": plan.episode_seed, "simulator": simulator_fingerprint(),
+            "expert": plan.expert, "holonomic": plan.holonomic,
             "outcome": history.outcome, "steps": history.steps,
             "participants": int(arrays["part_radii"].shape[0]), "overrides": plan.overrides,
             "wall_s": round(time.perf_counter() - start, 3)}
