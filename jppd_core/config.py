@@ -8,6 +8,7 @@ Units: metres, seconds, radians unless a key says ``_deg``.
 from __future__ import annotations
 
 import math
+import re
 from typing import Annotated, Any, Literal
 
 from pydantic import AfterValidator, BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
@@ -55,6 +56,26 @@ def problem(expected: str, *, key: str | None = None, found: Any = None) -> Pyda
     if found is not None:
         ctx["found"] = found
     return PydanticCustomError("jppd_problem", "{expected}", ctx)
+
+
+_NAME = re.compile(r"[A-Za-z0-9_.-]+")
+NAME_EXPECTED = ("a name of letters, digits, '_', '-' and '.' (it names the output folder runs/NAME: "
+                 "no path separators, not '.' or '..')")
+
+
+def check_name(v: str) -> str:
+    """A scenario's or suite's ``name``: an identifier, since outputs default to ``runs/NAME``.
+
+    Raises:
+        PydanticCustomError: a path separator or any other character, or ``.`` / ``..``.
+    """
+    if not _NAME.fullmatch(v) or v in (".", ".."):
+        raise problem(NAME_EXPECTED, found=v)
+    return v
+
+
+# An identifier that can name a folder and only one: no '/', no '\\', not '.' or '..'.
+RunName = Annotated[str, Field(min_length=1, max_length=64), AfterValidator(check_name)]
 
 
 class Strict(BaseModel):
@@ -475,7 +496,7 @@ def _distinct_fault_names(faults: list[Any]) -> list[Any]:
 
 
 class Scenario(Strict):
-    name: str = Field(min_length=1, max_length=64)
+    name: RunName
     family: str = Field(min_length=1, max_length=64)
     description: str = Field(default="", max_length=2000)
     world: World

@@ -33,7 +33,7 @@ from typing import Annotated, Any, Sequence
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from jppd_core.config import Int, Scenario, problem
+from jppd_core.config import Int, RunName, Scenario, problem
 from jppd_core.errors import ConfigError
 from jppd_core.scenario_loading import (
     _origin,
@@ -95,7 +95,7 @@ class FamilySpec(_Strict):
 class SuiteSpec(_Strict):
     """The top level of a suite file."""
 
-    name: str = Field(min_length=1, max_length=64)
+    name: RunName
     description: str = Field(default="", max_length=2000)
     seeds: list[Annotated[Int, Field(ge=0)]] = Field(default_factory=lambda: [0], min_length=1, max_length=100)
     episodes: Annotated[Int, Field(ge=1)] = 50

@@ -122,3 +122,16 @@ def test_planner_flag_replaces_the_file_planner_and_says_what_is_dropped(tmp_pat
         run_scenario_file(str(path), ["stack.planner.type=straight"], "jppd")
     (line,) = info.value.lines
     assert line.startswith(f"{path}: ") and "expected one" in line
+
+
+def test_a_name_with_a_path_writes_nothing_anywhere(tmp_path: Path, monkeypatch, capsys) -> None:
+    # issue 20 item 4: --set name=../../x --plot wrote runs/../../x/*.png, outside runs/
+    cwd = tmp_path / "a" / "b"
+    cwd.mkdir(parents=True)
+    monkeypatch.chdir(cwd)
+    for name in ("../../escaped", str(tmp_path / "abs")):
+        assert main(["run", PLAZA, "--planner", "straight", "--plot", "--set", f"name={name}",
+                     "--set", "episode.time_limit=2"]) == 2
+        (line,) = capsys.readouterr().err.strip().splitlines()
+        assert line.startswith(f"{PLAZA}: name: ") and "expected a name of letters" in line
+    assert [p for p in tmp_path.rglob("*") if p.is_file()] == []

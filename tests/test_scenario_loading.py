@@ -514,3 +514,18 @@ def test_main_validate_exit_codes_and_output(write, capsys) -> None:
     assert main_validate([]) == 2
     assert "usage" in capsys.readouterr().err
     assert main_validate(["--bogus", str(good)]) == 2
+
+
+# issue 20 item 4: the name becomes the folder runs/NAME; a path in it wrote outputs elsewhere
+@pytest.mark.parametrize("name", ["/abs/path", "../../../x", "..", ".", "a/b", "'a\\\\b'", "'a b'", "'x:y'"])
+def test_name_is_an_identifier_not_a_path(write, name: str) -> None:
+    path = write(MINIMAL)
+    (line,) = problems(path, [f"name={name}"])
+    assert_line(line, path, "name", "found ", "a name of letters, digits, '_', '-' and '.'")
+    assert "no path separators" in line
+    (line,) = problems(write(MINIMAL.replace("name: t\n", f"name: {name}\n")))
+    assert "expected a name of letters" in line
+
+
+def test_name_with_dots_dashes_and_digits_loads(write) -> None:
+    assert load_scenario(write(MINIMAL.replace("name: t\n", "name: Plaza-2.v1_b\n"))).name == "Plaza-2.v1_b"

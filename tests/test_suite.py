@@ -68,6 +68,9 @@ def test_overrides_and_names(tmp_path):
     ("name: t\nfamilies:\n  - scenario: missing.yaml\n", "families.0:"),
     ("name: t\nfamilies:\n  - scenario: sc.yaml\n  - scenario: sc.yaml\n", "more than once"),
     ("name: t\nname: u\nfamilies:\n  - scenario: sc.yaml\n", "each key at most once"),
+    ("name: ../../x\nfamilies:\n  - scenario: sc.yaml\n", "name: found '../../x' (line 1); expected a name of"),
+    ("name: /tmp/abs\nfamilies:\n  - scenario: sc.yaml\n", "no path separators"),
+    ("name: ..\nfamilies:\n  - scenario: sc.yaml\n", "not '.' or '..'"),
 ])
 def test_suite_errors_name_file_key_and_expectation(tmp_path, body, needle):
     p = _write(tmp_path, body)
