@@ -437,6 +437,7 @@ def _reexec_isolated(args: Any) -> None:
 def main_bench(args: Any) -> int:
     """The ``jppd bench`` command (arguments from ``cli.build_parser``)."""
     from jppd_core import bench_report
+    from jppd_core.outputs import ensure_writable_dir
     from jppd_core.suite import load_suite, parse_methods, parse_seeds
 
     if args.executor == "ray" and not args.ray_address and not args.summarize_only:
@@ -455,6 +456,7 @@ def main_bench(args: Any) -> int:
               f"range, EVALUATION.md)", file=sys.stderr)
     if not args.summarize_only:
         check_methods(methods)
+        ensure_writable_dir(out, "--out" if args.out else "the default output folder")  # before any episode
         executor = make_executor(args.executor, max(1, args.workers), getattr(args, "ray_address", None))
         try:
             stats = run_plan(plan, executor)

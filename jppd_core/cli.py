@@ -19,6 +19,7 @@ from jppd_core import errors
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    from jppd_core.outputs import ensure_writable_dir
     from jppd_core.registry import Registry
     from jppd_core.runner import run_scenario
     from jppd_core.summary import format_summary_table
@@ -30,6 +31,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else None
     if out is None and (args.plot or args.record):  # the files need a home; say where
         out = Path("runs") / scenario.name
+    if out is not None:  # before any episode: an unwritable folder would lose them all
+        ensure_writable_dir(out, "--out" if args.out else "the default output folder")
     print(f"{scenario.name}: {args.episodes} episode(s), seed {args.seed}, planner "
           f"{args.planner or scenario.stack.planner.type}", file=sys.stderr)
     result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,

@@ -145,6 +145,17 @@ def test_cli_bench_user_errors(tmp_path, capsys):
     assert cli_main(["bench", str(SMOKE), "--reference", "dwa", "--out", str(tmp_path)]) == 2
 
 
+def test_cli_bench_unwritable_out_fails_before_the_first_episode(tmp_path, capsys):
+    # issue 20 item 11: a traceback after the episodes were simulated
+    (tmp_path / "file").write_text("not a folder\n")
+    for out in (tmp_path / "file" / "sub", tmp_path / "file", Path("/proc/jppd_out")):
+        assert cli_main(["bench", str(SMOKE), "--methods", "straight", "--episodes", "1", "--out", str(out)]) == 2
+        err = capsys.readouterr().err
+        (line,) = [ln for ln in err.splitlines() if ln.startswith("--out")]
+        assert line.startswith(f"--out {out}: found ") and "expected a folder this user can" in line, err
+        assert " to run on " not in err, err  # run_plan's first line: it never started
+
+
 # ---------------------------------------------------------------- pairing on synthetic records
 def _rec(method, e, success, collision, clearance, family="f"):
     return {"method": method, "family": family, "seed": 0, "episode": e, "success": success,

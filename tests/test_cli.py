@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -129,9 +130,34 @@ def test_a_name_with_a_path_writes_nothing_anywhere(tmp_path: Path, monkeypatch,
     cwd = tmp_path / "a" / "b"
     cwd.mkdir(parents=True)
     monkeypatch.chdir(cwd)
-    for name in ("../../escaped", str(tmp_path / "abs")):
+    absolute = Path("/tmp") / f"jppd_escape_{os.getpid()}"  # short: the name's length limit is 64
+    for name in ("../../escaped", str(absolute)):
         assert main(["run", PLAZA, "--planner", "straight", "--plot", "--set", f"name={name}",
                      "--set", "episode.time_limit=2"]) == 2
         (line,) = capsys.readouterr().err.strip().splitlines()
         assert line.startswith(f"{PLAZA}: name: ") and "expected a name of letters" in line
     assert [p for p in tmp_path.rglob("*") if p.is_file()] == []
+    assert not absolute.exists()
+
+
+def _unwritable_outs(tmp_path: Path) -> list[str]:
+    (tmp_path / "file").write_text("a file, not a folder\n")
+    outs = [str(tmp_path / "file" / "sub"), str(tmp_path / "file"), "/proc/jppd_out"]
+    if os.geteuid() != 0:  # root writes into a read-only folder anyway
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o555)
+        outs.append(str(ro / "out"))
+    return outs
+
+
+def test_unwritable_out_fails_before_the_first_episode(tmp_path: Path) -> None:
+    # issue 20 item 11: a traceback (exit 1) after every episode had been simulated
+    for out in _unwritable_outs(tmp_path):
+        r = jppd("run", PLAZA, "--planner", "straight", "--episodes", "2", "--set", "episode.time_limit=2", "--out", out)
+        assert r.returncode == 2, (out, r.stderr)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip() and not ln.startswith("plaza_crossing: ")]
+        assert len(lines) == 1 and lines[0].startswith(f"--out {out}: found "), (out, r.stderr)
+        assert "expected a folder this user can create and write" in lines[0]
+        assert "episode 1/2" not in r.stderr and "Traceback" not in r.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["file"] + (["ro"] if os.geteuid() != 0 else [])
