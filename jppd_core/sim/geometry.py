@@ -72,33 +72,69 @@ def swept_static_clearance(p0: np.ndarray, p1: np.ndarray, radius: float, static
     return best - radius
 
 
+def _point_segment_distance_xy(px, py, ax, ay, bx, by):
+    """``point_segment_distance`` on separate x / y arrays (broadcasting): the same operations
+    in the same order, without the small-axis reductions (bit-identical, several times faster)."""
+    abx, aby = bx - ax, by - ay
+    denom = np.maximum(abx * abx + aby * aby, 1e-300)
+    t = np.clip(((px - ax) * abx + (py - ay) * aby) / denom, 0.0, 1.0)
+    dx = px - (ax + t * abx)
+    dy = py - (ay + t * aby)
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def swept_static_clearances(p0: np.ndarray, p1: np.ndarray, radius: float, static_map: StaticMap) -> np.ndarray:
+    """``swept_static_clearance`` for K sweeps ``p0[k]`` -> ``p1[k]`` (K, 2) at once -> (K,) [m].
+
+    Element for element the arithmetic of the single-sweep function, on x / y arrays.
+    """
+    p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
+    p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
+    best = np.full(p0.shape[0], np.inf)
+    x0, y0, x1, y1 = p0[:, 0, None], p0[:, 1, None], p1[:, 0, None], p1[:, 1, None]  # (K, 1)
+    edges = static_map.all_segments()
+    if len(edges):
+        qx0, qy0, qx1, qy1 = edges[:, 0, 0], edges[:, 0, 1], edges[:, 1, 0], edges[:, 1, 1]  # (S,)
+        # The four end-point distances of segment_segment_distance as one (4, K, S) pass.
+        shape = (4, p0.shape[0], len(edges))
+        px, py, ax_, ay_, bx_, by_ = (np.empty(shape) for _ in range(6))
+        for j, (a, b, c, d) in enumerate(((x0, y0, qx0, qy0), (x1, y1, qx0, qy0), (qx0, qy0, x0, y0), (qx1, qy1, x0, y0))):
+            px[j], py[j], ax_[j], ay_[j] = a, b, c, d
+        bx_[:2], by_[:2], bx_[2:], by_[2:] = qx1, qy1, x1, y1
+        d4 = _point_segment_distance_xy(px, py, ax_, ay_, bx_, by_)
+        d = np.minimum(np.minimum(d4[0], d4[1]), np.minimum(d4[2], d4[3]))
+        # segments_intersect, on components
+        rx, ry = x1 - x0, y1 - y0
+        sx, sy = qx1 - qx0, qy1 - qy0
+        denom = rx * sy - ry * sx
+        qpx, qpy = qx0 - x0, qy0 - y0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (qpx * sy - qpy * sx) / denom
+            u = (qpx * ry - qpy * rx) / denom
+        cross = (np.abs(denom) > 1e-15) & (t >= 0) & (t <= 1) & (u >= 0) & (u <= 1)
+        best = np.min(np.where(cross, 0.0, d), axis=1)
+    if len(static_map.discs):
+        c, r = static_map.discs[:, :2], static_map.discs[:, 2]
+        dd = _point_segment_distance_xy(c[None, :, 0], c[None, :, 1], x0, y0, x1, y1) - r
+        best = np.minimum(best, np.min(dd, axis=1))
+    if static_map.polygons:
+        k = p0.shape[0]
+        ends = np.concatenate([p0, p1])
+        for poly in static_map.polygons:
+            inside = points_in_polygon(ends, poly)
+            best = np.where(inside[:k] | inside[k:], np.minimum(best, -1.0), best)
+    return best - radius
+
+
 def points_in_polygon(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
     """``point_in_polygon`` for K points (K, 2) at once -> (K,) bool."""
     x, y = p[:, 0, None], p[:, 1, None]
     xs, ys = poly[:, 0], poly[:, 1]
-    xn, yn = np.roll(xs, -1), np.roll(ys, -1)
+    xn, yn = np.concatenate([xs[1:], xs[:1]]), np.concatenate([ys[1:], ys[:1]])  # np.roll(., -1)
     cond = (ys > y) != (yn > y)
     with np.errstate(divide="ignore", invalid="ignore"):
         xint = xs + (y - ys) * (xn - xs) / (yn - ys)
     return np.count_nonzero(cond & (x < xint), axis=1) % 2 == 1
-
-
-def swept_static_clearances(p0: np.ndarray, p1: np.ndarray, radius: float, static_map: StaticMap) -> np.ndarray:
-    """``swept_static_clearance`` for K sweeps ``p0[k]`` -> ``p1[k]`` (K, 2) at once -> (K,) [m]."""
-    p0 = np.asarray(p0, dtype=np.float64).reshape(-1, 2)
-    p1 = np.asarray(p1, dtype=np.float64).reshape(-1, 2)
-    best = np.full(p0.shape[0], np.inf)
-    edges = static_map.all_segments()
-    if len(edges):
-        d = segment_segment_distance(p0[:, None], p1[:, None], edges[None, :, 0], edges[None, :, 1])
-        best = np.min(d, axis=1)
-    if len(static_map.discs):
-        c, r = static_map.discs[:, :2], static_map.discs[:, 2]
-        best = np.minimum(best, np.min(point_segment_distance(c[None], p0[:, None], p1[:, None]) - r, axis=1))
-    for poly in static_map.polygons:
-        inside = points_in_polygon(p0, poly) | points_in_polygon(p1, poly)
-        best = np.where(inside, np.minimum(best, -1.0), best)
-    return best - radius
 
 
 def closest_approach(d0: np.ndarray, dv: np.ndarray, h: float) -> np.ndarray:

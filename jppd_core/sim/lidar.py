@@ -187,35 +187,52 @@ def visible_pairs(
     n = q.shape[0]
     if n == 0:
         return np.zeros(0, dtype=bool)
-    los = q - o
-    dist = np.linalg.norm(los, axis=1)
-    perp = np.stack([-los[:, 1], los[:, 0]], axis=1) / np.maximum(dist, 1e-12)[:, None]
-    ends = np.stack([q, q + r[:, None] * perp, q - r[:, None] * perp], axis=1)  # (P, 3, 2)
-    v = ends - o[:, None, :]  # (P, 3, 2) sight vectors
-    clear = np.ones((n, 3), dtype=bool)
-
     sg = _as_segments(segments)
+    dc = _as_discs(discs)
+    # The centre line first: a target whose centre is in sight is visible whatever its rims
+    # give, so only the others test their two rim points (the same arithmetic per sight line).
+    out = _sight_clear(o, q - o, sg, dc)
+    rest = np.flatnonzero(~out)
+    if len(rest):
+        o, q, r = o[rest], q[rest], r[rest]
+        los = q - o
+        dist = np.linalg.norm(los, axis=1)
+        perp = np.stack([-los[:, 1], los[:, 0]], axis=1) / np.maximum(dist, 1e-12)[:, None]
+        rims = np.concatenate([q + r[:, None] * perp, q - r[:, None] * perp])  # (2R, 2)
+        oo = np.concatenate([o, o])
+        clear = _sight_clear(oo, rims - oo, sg, dc)
+        out[rest] = clear[: len(rest)] | clear[len(rest):]
+    return out
+
+
+def _sight_clear(o: np.ndarray, v: np.ndarray, sg: np.ndarray, dc: np.ndarray) -> np.ndarray:
+    """(P,) bool: the sight line from ``o`` (P, 2) along ``v`` (P, 2) misses every segment and disc.
+
+    Arrays are (S, P) / (D, P), sight lines along the fast axis: numpy's inner loops then run
+    over P instead of the few segments (the operations per element are those of ``visible``).
+    """
+    ox, oy = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
+    vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
+    clear = np.ones(o.shape[0], dtype=bool)
     if len(sg):
-        p, e = sg[:, 0], sg[:, 1] - sg[:, 0]  # (S, 2)
-        wx = p[None, :, 0] - o[:, 0, None]  # (P, S) observer -> segment start
-        wy = p[None, :, 1] - o[:, 1, None]
-        vx, vy = v[..., 0, None], v[..., 1, None]  # (P, 3, 1)
-        denom = vx * e[:, 1] - vy * e[:, 0]  # (P, 3, S) v x e
+        px, py = sg[:, 0, 0, None], sg[:, 0, 1, None]  # (S, 1)
+        ex, ey = sg[:, 1, 0, None] - px, sg[:, 1, 1, None] - py
+        wx = px - ox  # (S, P) observer -> segment start
+        wy = py - oy
+        denom = vx * ey - vy * ex  # v x e
         ok = np.abs(denom) > _PARALLEL_EPS
         safe = np.where(ok, denom, 1.0)
-        t = (wx * e[:, 1] - wy * e[:, 0])[:, None, :] / safe  # along the sight line
-        u = (wx[:, None, :] * vy - wy[:, None, :] * vx) / safe  # along the segment
+        t = (wx * ey - wy * ex) / safe  # along the sight line
+        u = (wx * vy - wy * vx) / safe  # along the segment
         blocked = ok & (t >= 0.0) & (t <= 1.0) & (u >= 0.0) & (u <= 1.0)
-        clear &= ~blocked.any(axis=-1)
-
-    dc = _as_discs(discs)
+        clear &= ~blocked.any(axis=0)
     if len(dc):
-        cmx = dc[None, :, 0] - o[:, 0, None]  # (P, D)
-        cmy = dc[None, :, 1] - o[:, 1, None]
-        vv = np.maximum(np.sum(v * v, axis=-1), 1e-300)[..., None]  # (P, 3, 1)
-        s = np.clip((v[..., 0, None] * cmx[:, None, :] + v[..., 1, None] * cmy[:, None, :]) / vv, 0.0, 1.0)
-        dx = o[:, 0, None, None] + s * v[..., 0, None] - dc[:, 0]
-        dy = o[:, 1, None, None] + s * v[..., 1, None] - dc[:, 1]
-        clear &= ~(dx * dx + dy * dy < dc[:, 2] ** 2).any(axis=-1)
-
-    return clear.any(axis=1)
+        cx, cy, cr = dc[:, 0, None], dc[:, 1, None], dc[:, 2, None]  # (D, 1)
+        cmx = cx - ox  # (D, P)
+        cmy = cy - oy
+        vv = np.maximum(vx * vx + vy * vy, 1e-300)
+        s = np.clip((vx * cmx + vy * cmy) / vv, 0.0, 1.0)
+        dx = ox + s * vx - cx
+        dy = oy + s * vy - cy
+        clear &= ~(dx * dx + dy * dy < cr ** 2).any(axis=0)
+    return clear

@@ -65,6 +65,7 @@ def orca_velocities(
     static_time_horizon: float = 1.0,
     max_neighbours: int = 10,
     active: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
 ) -> np.ndarray:
     """New ORCA velocities of N agents for one decision period.
 
@@ -86,6 +87,9 @@ def orca_velocities(
         max_neighbours: nearest perceived agents used per agent.
         active: (N,) bool rows to compute; inactive rows keep their velocity and are nobody's
             neighbour. None: all active.
+        rows: (N,) bool, compute only the active rows also set here (the others keep their
+            velocity but stay everyone's potential neighbour). Each row's result is the same
+            with or without it. None: every active row.
 
     Returns:
         (N, 2) [m/s] new velocities, ``|v_i| <= max_speeds[i]`` for active rows.
@@ -104,22 +108,27 @@ def orca_velocities(
     if n == 0 or not act.any():
         return out
 
-    rows = np.flatnonzero(act)
-    # Work only on the active rows; neighbours are drawn from active agents only.
-    pos_a, vel_a, rad_a = pos[rows], vel[rows], rad[rows]
-    pref_a, vmax_a = pref[rows], vmax[rows]
-    perc_a = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows, rows)]
-    resp_a = np.asarray(responsibility, dtype=np.float64).reshape(n, n)[np.ix_(rows, rows)]
+    agents = np.flatnonzero(act)  # everyone who can be a neighbour
+    todo = act if rows is None else act & np.asarray(rows, dtype=bool).reshape(n)
+    if not todo.any():
+        return out
+    rows_ = np.flatnonzero(todo)
+    # Work only on the rows asked for; neighbours are drawn from active agents only.
+    pos_a, vel_a, rad_a = pos[agents], vel[agents], rad[agents]
+    pref_r, vmax_r = pref[rows_], vmax[rows_]
+    perc = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows_, agents)]
+    resp = np.asarray(responsibility, dtype=np.float64).reshape(n, n)[np.ix_(rows_, agents)]
+    me = np.searchsorted(agents, rows_)  # each row's own column among the agents
 
-    s_lines = _static_lines(pos_a, rad_a, vmax_a, segments, segment_visible, rows, static_time_horizon, dt)
-    a_lines = _agent_lines(pos_a, vel_a, rad_a, perc_a, resp_a, rows, time_horizon, dt, max_neighbours)
+    s_lines = _static_lines(pos[rows_], rad[rows_], vmax_r, segments, segment_visible, rows_, static_time_horizon, dt)
+    a_lines = _agent_lines(pos_a, vel_a, rad_a, perc, resp, agents, me, time_horizon, dt, max_neighbours)
     px, py, dx, dy, valid = (np.concatenate([s, a], axis=1) for s, a in zip(s_lines, a_lines))
     n_static = s_lines[0].shape[1]
 
-    vx, vy = _solve_lp(px, py, dx, dy, valid, n_static, vmax_a, pref_a[:, 0], pref_a[:, 1])
-    vx, vy = _clip_speed(vx, vy, vmax_a)
-    out[rows, 0] = vx
-    out[rows, 1] = vy
+    vx, vy = _solve_lp(px, py, dx, dy, valid, n_static, vmax_r, pref_r[:, 0], pref_r[:, 1])
+    vx, vy = _clip_speed(vx, vy, vmax_r)
+    out[rows_, 0] = vx
+    out[rows_, 1] = vy
     return out
 
 
@@ -131,24 +140,29 @@ def _agent_lines(
     perceives: np.ndarray,
     resp: np.ndarray,
     ids: np.ndarray,
+    me: np.ndarray,
     time_horizon: float,
     dt: float,
     max_neighbours: int,
 ) -> tuple[np.ndarray, ...]:
     """ORCA half-planes of the nearest perceived neighbours, nearest first.
 
+    Args: the A agents' pos, vel, rad and ids; perceives and resp (M, A) of the M rows computed;
+    me (M,) each row's own index among the agents.
+
     Returns px, py, dx, dy (M, K) and valid (M, K); the valid ones lead each row.
     """
-    m = pos.shape[0]
-    k_max = max(0, min(int(max_neighbours), m - 1))
+    m = me.shape[0]
+    k_max = max(0, min(int(max_neighbours), pos.shape[0] - 1))
     cand = perceives.copy()
-    np.fill_diagonal(cand, False)
+    cand[np.arange(m), me] = False
     if k_max == 0 or not cand.any():
         z = np.zeros((m, 0))
         return z, z, z, z, np.zeros((m, 0), dtype=bool)
+    pos_m, vel_m, rad_m, ids_m = pos[me], vel[me], rad[me], ids[me]
 
-    relx_all = pos[None, :, 0] - pos[:, None, 0]
-    rely_all = pos[None, :, 1] - pos[:, None, 1]
+    relx_all = pos[None, :, 0] - pos_m[:, None, 0]
+    rely_all = pos[None, :, 1] - pos_m[:, None, 1]
     # Non-candidates sort last (stable: ties by index), so they never displace a candidate.
     key = np.where(cand, relx_all * relx_all + rely_all * rely_all, np.inf)
     order = np.argsort(key, axis=1, kind="stable")[:, :k_max]
@@ -160,11 +174,11 @@ def _agent_lines(
     # for them can be NaN; their results are discarded below anyway.
     relx = np.where(valid, np.take_along_axis(relx_all, order, axis=1), 1.0e3)
     rely = np.where(valid, np.take_along_axis(rely_all, order, axis=1), 0.0)
-    rvx = np.where(valid, vel[:, None, 0] - vel[order, 0], 0.0)
-    rvy = np.where(valid, vel[:, None, 1] - vel[order, 1], 0.0)
-    comb = np.where(valid, rad[:, None] + rad[order], 1.0)
+    rvx = np.where(valid, vel_m[:, None, 0] - vel[order, 0], 0.0)
+    rvy = np.where(valid, vel_m[:, None, 1] - vel[order, 1], 0.0)
+    comb = np.where(valid, rad_m[:, None] + rad[order], 1.0)
     share = np.where(valid, np.take_along_axis(resp, order, axis=1), 0.5)
-    below = ids[:, None] < ids[order]  # only breaks the tie of exactly coincident agents
+    below = ids_m[:, None] < ids[order]  # only breaks the tie of exactly coincident agents
 
     dist_sq = relx * relx + rely * rely
     comb_sq = comb * comb
@@ -219,8 +233,8 @@ def _agent_lines(
     dy = np.where(apart, np.where(on_cutoff, cut_dy, leg_dy), -col_ux_unit)
     ux = np.where(apart, np.where(on_cutoff, cut_s * ux_c, leg_ux), col_s * col_ux_unit)
     uy = np.where(apart, np.where(on_cutoff, cut_s * uy_c, leg_uy), col_s * col_uy_unit)
-    px = vel[:, None, 0] + share * ux
-    py = vel[:, None, 1] + share * uy
+    px = vel_m[:, None, 0] + share * ux
+    py = vel_m[:, None, 1] + share * uy
     return _benign(px, py, dx, dy, valid)
 
 

@@ -75,6 +75,7 @@ def social_force_velocities(
     segment_visible: np.ndarray | None = None,
     params: SocialForceParams = SocialForceParams(),
     active: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
 ) -> np.ndarray:
     """New social-force velocities of N agents after one decision period.
 
@@ -91,6 +92,9 @@ def social_force_velocities(
         params: model parameters.
         active: (N,) bool rows to compute; inactive rows keep their velocity and exert no force.
             None: all active.
+        rows: (N,) bool, compute only the active rows also set here (the others keep their
+            velocity but still exert their forces). Each row's result is the same with or
+            without it. None: every active row.
 
     Returns:
         (N, 2) [m/s] new velocities, ``|v_i| <= max_speeds[i]`` for active rows.
@@ -110,13 +114,18 @@ def social_force_velocities(
     if n == 0 or not act.any():
         return out
 
-    rows = np.flatnonzero(act)
+    agents = np.flatnonzero(act)  # everyone who exerts a force
+    todo = act if rows is None else act & np.asarray(rows, dtype=bool).reshape(n)
+    if not todo.any():
+        return out
+    rows = np.flatnonzero(todo)
+    me = np.searchsorted(agents, rows)  # each row's own column among the agents
     pos_a, vel_a, rad_a, pref_a, vmax_a = pos[rows], vel[rows], rad[rows], pref[rows], vmax[rows]
-    perc_a = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows, rows)]
+    perc_a = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows, agents)]
 
     ax = (pref_a[:, 0] - vel_a[:, 0]) / p.relaxation_time
     ay = (pref_a[:, 1] - vel_a[:, 1]) / p.relaxation_time
-    fx, fy = _agent_forces(pos_a, vel_a, rad_a, pref_a, perc_a, p)
+    fx, fy = _agent_forces(pos[agents], vel[agents], rad[agents], pref_a, perc_a, me, p)
     ax, ay = ax + fx, ay + fy
     if segments is not None and len(segments):
         seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
@@ -136,27 +145,33 @@ def social_force_velocities(
     return out
 
 
-def _agent_forces(pos, vel, rad, pref, perceives, p: SocialForceParams):
-    """Sum over perceived neighbours of the weighted elliptical repulsion; (M,), (M,) [m/s^2]."""
-    m = pos.shape[0]
-    rx = pos[:, None, 0] - pos[None, :, 0]  # from j to i
-    ry = pos[:, None, 1] - pos[None, :, 1]
+def _agent_forces(pos, vel, rad, pref, perceives, me, p: SocialForceParams):
+    """Sum over perceived neighbours of the weighted elliptical repulsion; (M,), (M,) [m/s^2].
+
+    pos, vel, rad: the A agents; pref (M, 2) and perceives (M, A) of the M rows computed, ``me``
+    (M,) each row's own index among the agents.
+    """
+    m = me.shape[0]
+    a = pos.shape[0]
+    pos_m, vel_m, rad_m = pos[me], vel[me], rad[me]
+    rx = pos_m[:, None, 0] - pos[None, :, 0]  # from j to i
+    ry = pos_m[:, None, 1] - pos[None, :, 1]
     dist = np.sqrt(rx * rx + ry * ry)
     use = perceives & (dist < p.cutoff)
-    np.fill_diagonal(use, False)
+    use[np.arange(m), me] = False
     if not use.any():
         return np.zeros(m), np.zeros(m)
     # Masked pairs get stand-in geometry (1 m apart, at rest) so nothing below turns NaN.
     has_dir = dist > _TINY
     d_safe = np.where(has_dir, dist, 1.0)
     # Exactly coincident agents split along x by index, each the opposite way.
-    idx = np.arange(m)
-    ex = np.where(use, np.where(has_dir, rx / d_safe, np.where(idx[:, None] < idx[None, :], -1.0, 1.0)), 1.0)
+    idx = np.arange(a)
+    ex = np.where(use, np.where(has_dir, rx / d_safe, np.where(me[:, None] < idx[None, :], -1.0, 1.0)), 1.0)
     ey = np.where(use & has_dir, ry / d_safe, 0.0)
-    gap = np.where(use, np.maximum(dist - (rad[:, None] + rad[None, :]), 0.0), 1.0)
+    gap = np.where(use, np.maximum(dist - (rad_m[:, None] + rad[None, :]), 0.0), 1.0)
     gx, gy = gap * ex, gap * ey
-    yx = np.where(use, (vel[None, :, 0] - vel[:, None, 0]) * p.step_time, 0.0)
-    yy = np.where(use, (vel[None, :, 1] - vel[:, None, 1]) * p.step_time, 0.0)
+    yx = np.where(use, (vel[None, :, 0] - vel_m[:, None, 0]) * p.step_time, 0.0)
+    yy = np.where(use, (vel[None, :, 1] - vel_m[:, None, 1]) * p.step_time, 0.0)
 
     hx, hy = gx - yx, gy - yy
     h = np.sqrt(hx * hx + hy * hy)

@@ -561,11 +561,11 @@ class World:
         if orca_rows.any():
             v = orca_velocities(pos, vel, padded, pref, max_speeds, perceives, responsibility,
                                 pc.time_horizon_s, self.dt, segments=self._segments,
-                                max_neighbours=pc.max_neighbours, active=present)
+                                max_neighbours=pc.max_neighbours, active=present, rows=orca_rows)
             new[orca_rows] = v[orca_rows]
         if sf_rows.any():
             v = social_force_velocities(pos, vel, padded, pref, max_speeds, perceives, self.dt,
-                                        segments=self._segments, active=present)
+                                        segments=self._segments, active=present, rows=sf_rows)
             new[sf_rows] = v[sf_rows]
         decided = new[1:]
         # Everyone's velocity changes are bounded by their class (carts and wheelchairs smoother).
@@ -626,44 +626,10 @@ class World:
             template[0, vcol] = 0.0
             template[0, wcol] = 0.0
         act = np.flatnonzero(self.active)
-        if present:
-            p_r = np.empty((self.substeps, 2))
-            v_r = np.empty((self.substeps, 2))
-            p_p = np.empty((self.substeps, len(act), 2))
-            v_p = np.empty((self.substeps, len(act), 2))
-        fields, stride = (_POS_VEL_FIELDS, _PV_STRIDE) if timed else (_VEL_FIELDS, _VEL_STRIDE)
-        vel_only = np.empty((n + 1, _VEL_STRIDE))
-        for s in range(self.substeps):
-            t_sub = self.time + s * h
-            rec = template.copy()
-            if present:
-                st = self._read_bodies() if s else start
-                rec[:, pcol] = st[:, _READ_COLS["POSITION"]]
-                if unicycle:
-                    a = float(st[0, _READ_COLS["ANGLE"]][0])
-                    rec[0, vcol] = sign * forward * np.array([math.cos(a), math.sin(a)])
-            elif timed and s:
-                rec[:, pcol] = self._read_bodies()[:, _READ_COLS["POSITION"]]
-            if self.recorded is not None:
-                pos_r, vel_r, act_r = self._recorded_state(t_sub)
-                rec[self.recorded_rows + 1, pcol] = pos_r
-                rec[self.recorded_rows + 1, vcol] = np.where(act_r[:, None], vel_r, 0.0)
-            if self.scripted is not None:
-                pos_s, vel_s = self._scripted_state(s)
-                rec[self.scripted_rows + 1, pcol] = pos_s
-                rec[self.scripted_rows + 1, vcol] = vel_s
-            if timed:
-                self._write_bodies(rec, fields, stride)
-            else:
-                vel_only[:, _VEL_COLS["VELOCITY"]] = rec[:, vcol]
-                vel_only[:, _VEL_COLS["ANGULAR_VELOCITY"]] = rec[:, wcol]
-                self._write_bodies(vel_only, fields, stride)
-            if present:
-                p_r[s] = rec[0, pcol]
-                v_r[s] = rec[0, vcol]
-                p_p[s] = rec[act + 1, pcol]
-                v_p[s] = rec[act + 1, vcol]
-            self.space.step(h)
+        if timed:
+            p_r, v_r, p_p, v_p = self._substeps_timed(template, start, present, unicycle, sign, forward, act, h)
+        else:
+            p_r, v_r, p_p, v_p = self._substeps(template, start, present, unicycle, sign, forward, act, h)
         self._state_cache = None
         if present:
             if len(act):
@@ -686,6 +652,76 @@ class World:
             "executed": np.array([out.velocity[0], out.velocity[1], out.yaw_rate]),
             "rejected_non_finite": out.rejected_non_finite,
         }
+
+    def _substeps(self, template, start, present, unicycle, sign, forward, act, h):
+        """The physics substeps when no body is driven by time: only velocities are written.
+
+        The velocities written are the same at every substep (they undo what contacts did),
+        except a unicycle robot's, which turns with the body; one buffer is filled once and
+        written before each ``space.step``. Returns the robot's and the active participants'
+        positions and velocities at the start of every substep (robot present), else Nones.
+        """
+        vcol, wcol = _PV_COLS["VELOCITY"], _PV_COLS["ANGULAR_VELOCITY"]
+        raw = np.zeros((self._batch_count, _VEL_STRIDE))
+        rec = np.empty((len(template), _VEL_STRIDE))
+        rec[:, _VEL_COLS["VELOCITY"]] = template[:, vcol]
+        rec[:, _VEL_COLS["ANGULAR_VELOCITY"]] = template[:, wcol]
+        raw[self._batch_slots] = rec[self._batch_rows]
+        robot_slot = self._batch_slots[self._batch_rows == 0][0]
+        vel0 = _VEL_COLS["VELOCITY"]
+        buf = self._batch_buffers[1]
+        buf.set_float_buf(raw)  # stays attached: rows changed in place are written again
+        pos = np.empty((self.substeps, len(template), 2)) if present else None
+        v_r = np.empty((self.substeps, 2)) if present else None
+        for s in range(self.substeps):
+            if present:
+                st = self._read_bodies() if s else start
+                pos[s] = st[:, _READ_COLS["POSITION"]]
+                if unicycle:
+                    a = float(st[0, _READ_COLS["ANGLE"]][0])
+                    raw[robot_slot, vel0] = sign * forward * np.array([math.cos(a), math.sin(a)])
+                v_r[s] = raw[robot_slot, vel0]
+            pymunk.batch.set_space_bodies(self.space, _VEL_FIELDS, buf)
+            self.space.step(h)
+        if not present:
+            return None, None, None, None
+        v_p = np.broadcast_to(rec[act + 1][:, _VEL_COLS["VELOCITY"]], (self.substeps, len(act), 2))
+        return pos[:, 0], v_r, pos[:, act + 1], v_p
+
+    def _substeps_timed(self, template, start, present, unicycle, sign, forward, act, h):
+        """The physics substeps with scripted or recorded bodies: positions are written too."""
+        vcol, wcol, pcol = _PV_COLS["VELOCITY"], _PV_COLS["ANGULAR_VELOCITY"], _PV_COLS["POSITION"]
+        if present:
+            p_r = np.empty((self.substeps, 2))
+            v_r = np.empty((self.substeps, 2))
+            p_p = np.empty((self.substeps, len(act), 2))
+            v_p = np.empty((self.substeps, len(act), 2))
+        for s in range(self.substeps):
+            t_sub = self.time + s * h
+            rec = template.copy()
+            st = self._read_bodies() if s else start
+            rec[:, pcol] = st[:, _READ_COLS["POSITION"]]
+            if present and unicycle:
+                a = float(st[0, _READ_COLS["ANGLE"]][0])
+                rec[0, vcol] = sign * forward * np.array([math.cos(a), math.sin(a)])
+            if self.recorded is not None:
+                pos_r, vel_r, act_r = self._recorded_state(t_sub)
+                rec[self.recorded_rows + 1, pcol] = pos_r
+                rec[self.recorded_rows + 1, vcol] = np.where(act_r[:, None], vel_r, 0.0)
+            if self.scripted is not None:
+                pos_s, vel_s = self._scripted_state(s)
+                rec[self.scripted_rows + 1, pcol] = pos_s
+                rec[self.scripted_rows + 1, vcol] = vel_s
+            self._write_bodies(rec, _POS_VEL_FIELDS, _PV_STRIDE)
+            if present:
+                p_r[s] = rec[0, pcol]
+                v_r[s] = rec[0, vcol]
+                p_p[s] = rec[act + 1, pcol]
+                v_p[s] = rec[act + 1, vcol]
+            self.space.step(h)
+        if not present:
+            return None, None, None, None
+        return p_r, v_r, p_p, v_p
 
     def _recorded_state(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Recorded rows' (P, 2) positions, velocities and (P,) activity at episode time ``t`` [s]."""
