@@ -438,6 +438,7 @@ def main_bench(args: Any) -> int:
     """The ``jppd bench`` command (arguments from ``cli.build_parser``)."""
     from jppd_core import bench_report
     from jppd_core.outputs import ensure_writable_dir
+    from jppd_core.streams import describe_episode_seeds
     from jppd_core.suite import load_suite, parse_methods, parse_seeds
 
     if args.executor == "ray" and not args.ray_address and not args.summarize_only:
@@ -454,7 +455,12 @@ def main_bench(args: Any) -> int:
     if any(s >= 5 for s in plan.seeds):
         print(f"note: seeds {[s for s in plan.seeds if s >= 5]} give episode seeds >= 1000 (the tuning "
               f"range, EVALUATION.md)", file=sys.stderr)
+    if args.summarize_only and not (out / "episodes.jsonl").is_file():
+        raise UserError(f"--summarize-only: found no {out / 'episodes.jsonl'}; expected the --out folder of an "
+                        f"earlier jppd bench run of this suite")
     if not args.summarize_only:
+        strides = {f.scenario.seeds.episode_stride for f in suite.families}
+        print(f"seeds: {describe_episode_seeds(plan.seeds, plan.episodes, strides)}", file=sys.stderr, flush=True)
         check_methods(methods)
         ensure_writable_dir(out, "--out" if args.out else "the default output folder")  # before any episode
         executor = make_executor(args.executor, max(1, args.workers), getattr(args, "ray_address", None))

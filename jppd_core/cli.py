@@ -22,8 +22,12 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from jppd_core.outputs import ensure_writable_dir
     from jppd_core.registry import Registry
     from jppd_core.runner import run_scenario
+    from jppd_core.streams import describe_episode_seeds
     from jppd_core.summary import format_summary_table
 
+    if args.seed < 0:  # numpy would refuse it with a traceback mid-run
+        raise errors.UserError(f"--seed: found {args.seed}; expected a suite seed >= 0 (episode seeds "
+                               f"are episode_stride x seed + episode)")
     registry = Registry.load()
     if args.planner:
         registry.info("planner", args.planner)  # unknown name: a clear error before any work
@@ -33,7 +37,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         out = Path("runs") / scenario.name
     if out is not None:  # before any episode: an unwritable folder would lose them all
         ensure_writable_dir(out, "--out" if args.out else "the default output folder")
-    print(f"{scenario.name}: {args.episodes} episode(s), seed {args.seed}, planner "
+    seeds = describe_episode_seeds([args.seed], args.episodes, [scenario.seeds.episode_stride])
+    print(f"{scenario.name}: {args.episodes} episode(s), {seeds}, planner "
           f"{args.planner or scenario.stack.planner.type}", file=sys.stderr)
     result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
                           record=args.record, plot=args.plot)
@@ -136,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--methods", help="comma-separated planner[+filter] names, e.g. straight,orca,orca+cbf_qp "
                        "(default: the suite's list)")
     bench.add_argument("--reference", help="reference method of the paired comparisons (default: the suite's)")
-    bench.add_argument("--seeds", help="suite seeds: a count (5 = 0-4), a list (0,2) or a range (0-4)")
+    bench.add_argument("--seeds", help="suite seeds: a count (5 = 0-4), a list (0,2; one seed: 4,) or a range (0-4)")
     bench.add_argument("--episodes", type=int, help="episodes per family and seed")
     bench.add_argument("--protocol", choices=("suite", "quick", "full"), default="suite",
                        help="suite: the file's seeds/episodes; quick: 1 x 50; full: 5 x 200 (default suite)")

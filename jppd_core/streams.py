@@ -8,6 +8,7 @@ its own stream, so removing the robot or swapping the planner shifts no other dr
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterable
 
 import numpy as np
 
@@ -37,3 +38,21 @@ def episode_seed(seed: int, episode: int, stride: int = 200) -> int:
     if episode < 0 or episode >= stride:
         raise ValueError(f"episode index {episode} outside [0, {stride})")
     return stride * seed + episode
+
+
+def describe_episode_seeds(seeds: Iterable[int], episodes: int, strides: Iterable[int] = (200,)) -> str:
+    """The episode seeds a run will play, in words, printed before it starts.
+
+    ``"suite seed 4: episode seeds 800-849"``; with several seeds they are joined by ``"; "``,
+    with several strides (families of one suite may differ) each stride's range is given.
+    """
+    strides = sorted(set(strides))
+    parts = []
+    for s in seeds:
+        ranges = []
+        for stride in strides:
+            lo, hi = episode_seed(s, 0, stride), episode_seed(s, episodes - 1, stride)
+            ranges.append(str(lo) if lo == hi else f"{lo}-{hi}")
+        parts.append(f"suite seed {s}: episode seed{'s' if episodes > 1 or len(ranges) > 1 else ''} "
+                     f"{', '.join(dict.fromkeys(ranges))}")
+    return "; ".join(parts)

@@ -304,7 +304,7 @@ def split_method(method: str) -> tuple[str, str | None]:
 
 
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``--seeds``: a count ``5`` (seeds 0..4), a list ``0,2`` or a range ``5-9``.
+    """``--seeds``: a count ``5`` (seeds 0..4), a list ``0,2`` (one seed: ``4,``) or a range ``5-9``.
 
     Raises:
         ConfigError: anything else.
@@ -319,11 +319,11 @@ def parse_seeds(text: str) -> tuple[int, ...]:
         m = re.fullmatch(r"(\d+)-(\d+)", t)
         if m and int(m.group(1)) <= int(m.group(2)):
             return tuple(range(int(m.group(1)), int(m.group(2)) + 1))
-        if re.fullmatch(r"\d+(,\d+)+,?", t):
+        if re.fullmatch(r"\d+(,\d+)*,", t) or re.fullmatch(r"\d+(,\d+)+", t):  # "4," is the one seed 4
             seeds = tuple(int(x) for x in t.split(",") if x)
             if len(set(seeds)) == len(seeds):
                 return seeds
     except ValueError:
         pass
-    raise ConfigError([f"--seeds: found {text!r}; expected a count (5 means seeds 0-4), a list (0,2) "
-                       f"or a range (5-9)"])
+    raise ConfigError([f"--seeds: found {text!r}; expected a count (5 means seeds 0-4), a list (0,2; "
+                       f"the one seed 4 is 4,) or a range (5-9), each seed once"])

@@ -156,6 +156,25 @@ def test_cli_bench_unwritable_out_fails_before_the_first_episode(tmp_path, capsy
         assert " to run on " not in err, err  # run_plan's first line: it never started
 
 
+def test_cli_bench_summarize_only_without_a_run_is_one_line(tmp_path, capsys):
+    # issue 20 item 9: FileNotFoundError
+    missing = tmp_path / "never_ran"
+    assert cli_main(["bench", str(SMOKE), "--summarize-only", "--out", str(missing)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith(f"--summarize-only: found no {missing / 'episodes.jsonl'}; expected the --out folder")
+    assert not missing.exists()
+
+
+def test_cli_bench_one_seed_written_4_comma_and_the_seeds_printed_first(tmp_path, capsys):
+    # issue 20 item 9: "4," was refused and "4" means seeds 0-3
+    assert cli_main(["bench", str(SMOKE), "--methods", "straight", "--seeds", "4,", "--episodes", "1",
+                     "--out", str(tmp_path), "--no-figures", "--n-boot", "50"]) == 0
+    err = capsys.readouterr().err
+    assert "seeds: suite seed 4: episode seed 800\n" in err, err
+    (row,) = [json.loads(line) for line in (tmp_path / "episodes.jsonl").read_text().splitlines()]
+    assert (row["seed"], row["episode_seed"]) == (4, 800)
+
+
 # ---------------------------------------------------------------- pairing on synthetic records
 def _rec(method, e, success, collision, clearance, family="f"):
     return {"method": method, "family": family, "seed": 0, "episode": e, "success": success,

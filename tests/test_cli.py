@@ -161,3 +161,17 @@ def test_unwritable_out_fails_before_the_first_episode(tmp_path: Path) -> None:
         assert "expected a folder this user can create and write" in lines[0]
         assert "episode 1/2" not in r.stderr and "Traceback" not in r.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["file"] + (["ro"] if os.geteuid() != 0 else [])
+
+
+def test_negative_seed_is_one_line_and_the_seeds_are_printed_first(tmp_path: Path) -> None:
+    # issue 20 item 9: --seed -5 was numpy's ValueError (exit 1, traceback)
+    r = jppd("run", PLAZA, "--seed", "-5", "--out", str(tmp_path / "neg"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("--seed: found -5; expected a suite seed >= 0")
+    assert not (tmp_path / "neg").exists()
+    r = jppd("run", PLAZA, "--planner", "straight", "--seed", "3", "--episodes", "2", "--set", "episode.time_limit=1",
+             "--out", str(tmp_path / "ok"))
+    assert r.returncode == 0, r.stderr
+    first = r.stderr.splitlines()[0]
+    assert first == "plaza_crossing: 2 episode(s), suite seed 3: episode seeds 600-601, planner straight", first

@@ -85,7 +85,8 @@ def test_parse_seeds():
     assert parse_seeds("5") == (0, 1, 2, 3, 4)
     assert parse_seeds("0,2") == (0, 2)
     assert parse_seeds("5-7") == (5, 6, 7)
-    for bad in ("", "a", "3-1", "0,0", "0"):
+    assert parse_seeds("4,") == (4,) and parse_seeds("0,2,") == (0, 2)  # a trailing comma makes a list
+    for bad in ("", "a", "3-1", "0,0", "0", ",", "4,,", ",4", "-5", "0,0,"):
         with pytest.raises(ConfigError):
             parse_seeds(bad)
 
