@@ -17,6 +17,7 @@ from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.scenario_loading import load_scenario
 
 from .expert import PrivilegedExpert
+from .rollout_expert import RolloutExpert
 from .generate import FAMILIES, MIN_SEED, SCENARIO_DIR
 
 STACK = ('stack={"tracker": {"type": "ground_truth"}, "predictor": {"type": "constant_velocity"}, '
@@ -28,13 +29,14 @@ def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
     from jppd_core.registry import default_registry
 
     path = SCENARIO_DIR / FAMILIES[family][0]
-    sc = load_scenario(path, [STACK % ("orca" if planner == "expert" else planner)])
+    privileged = {"expert": PrivilegedExpert, "teacher": RolloutExpert}.get(planner)
+    sc = load_scenario(path, [STACK % ("orca" if privileged else planner)])
     stack = build_stack(sc, default_registry())
-    if planner == "expert":
-        stack = Stack(stack.tracker, stack.predictor, PrivilegedExpert(component_context(sc)), stack.guidance,
-                      stack.safety_filter, "privileged_expert", stack.tracker_name, stack.faults)
+    if privileged:
+        stack = Stack(stack.tracker, stack.predictor, privileged(component_context(sc)), stack.guidance,
+                      stack.safety_filter, f"privileged_{planner}", stack.tracker_name, stack.faults)
     loop = ClosedLoop(sc, stack, compute_twin=False, keep_predictions=False)
-    if planner == "expert":
+    if privileged:
         stack.planner.attach(loop)  # type: ignore[attr-defined]
     h = loop.run(seed)
     clear = h.min_clearance_per_cycle

@@ -1,0 +1,339 @@
+"""The teacher that does not freeze: strategies tried in the real ``World`` before they are chosen.
+
+The batched expert (``expert.PrivilegedExpert``) predicts the participants with a simple model of
+its own; in a bottleneck it expects oncoming walkers to keep walking while they in fact wait for
+the robot, so both wait (0 of 378 corridor training episodes reached the goal). This teacher asks
+the simulator instead: where people are near, or the robot has stalled, it copies the world
+(``World.snapshot``), plays each of a few closed-loop strategies for ``horizon`` cycles against the
+reactive participants exactly as they will answer, scores where each ends, restores the world and
+follows the best one for ``commit_cycles`` cycles. Elsewhere it is the batched expert.
+
+Strategies (each a closed-loop controller of the robot, re-evaluated every cycle):
+
+* ``cautious``: the batched expert as it is;
+* ``assertive``: the batched expert with people assumed to yield (small social weight and margin);
+* ``route``: drive along the static shortest path at full speed, braking only for someone in the
+  robot's way within ``block_distance``;
+* ``wait``: stand still;
+* ``yield``: step up to ``yield_offset`` to the roomier side of the route, then stand;
+* ``back_off`` (only after a stall): retreat along the route, then stand, so that people blocked
+  by the robot (a cart that yields to it, the walkers behind the cart) can pass.
+
+Score of a rollout [m]: the route distance left to the goal at its end, plus ``w_collision`` if it
+collides (``w_fault`` more when the robot was moving toward what it touched), plus ``w_close``
+per cycle closer than ``close_margin`` to a participant, plus ``w_others`` x the participants'
+summed distance to their current targets (so letting blocked people pass counts). A deadlock
+breaker: after ``stall_s`` of standing still near people, ``wait`` and ``yield`` give way to
+``back_off`` and the rollouts look ``stall_horizon`` cycles ahead; if no strategy then moves the
+robot ``min_progress`` closer to the goal, it backs off anyway, ``back_distance`` times the number
+of deadlocks so far (at most ``max_back``), and stands there for ``back_cycles``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Any, Callable
+
+import numpy as np
+
+from jppd_core.adapters import trajectory_to_command
+from jppd_core.shortest_path import shortest_path
+from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Tracks
+
+from .expert import ExpertParams, PrivilegedExpert, static_clearance
+
+STRATEGIES = ("cautious", "assertive", "route", "wait", "yield", "back_off")
+WAITING = ("wait", "yield")  # left out once the robot has stood too long near people
+
+
+
+@dataclass(frozen=True)
+class RolloutParams:
+    """When to deliberate, how far to look, and how to score (lengths [m], times [s])."""
+
+    horizon: int = 30  # [cycles] rollout length (3 s at 0.1 s)
+    stall_horizon: int = 50  # [cycles] after a stall: long enough to see a back-off pay off
+    commit_cycles: int = 10  # [cycles] the chosen strategy is followed this long before the next look
+    conflict_range: float = 1.5  # [m] a participant this close (edge to edge) triggers deliberation
+    stall_speed: float = 0.15  # [m/s] below this the robot counts as standing
+    stall_s: float = 3.0  # [s] standing this long near people disables waiting strategies
+    w_collision: float = 40.0  # [m] a collision in the rollout
+    w_fault: float = 40.0  # [m] more when the robot moved toward what it touched
+    fault_speed: float = 0.05  # [m/s] toward-speed above which the robot is at fault
+    w_close: float = 0.3  # [m per cycle] closer than close_margin to a participant
+    close_margin: float = 0.1  # [m] edge to edge
+    block_distance: float = 0.9  # [m] ``route`` brakes for a participant this far ahead in its path
+    yield_offset: float = 0.5  # [m] sideways step of the yield strategies
+    back_distance: float = 1.5  # [m] retreat of ``back_off`` along the route, per deadlock
+    max_back: float = 4.5  # [m]
+    back_cycles: int = 40  # [cycles] a deadlock's back-off is followed this long
+    min_progress: float = 0.3  # [m] route progress a rollout must show to count as a way out
+    w_others: float = 0.3  # [-] weight of the participants' distance to their targets
+    prefer_cautious: float = 0.05  # [m] ties go to the batched expert (smoother data)
+
+
+class RouteCostToGo:
+    """Route distance [m] to the goal from a point: via the visible vertex of the shortest path."""
+
+    def __init__(self, static_map: Any, start: np.ndarray, goal: np.ndarray, radius: float,
+                 bounds: tuple[float, float, float, float]):
+        path = shortest_path(static_map, start, goal, radius, bounds)
+        self.vertices = np.asarray(path if path is not None else np.stack([start, goal]), dtype=float)
+        seg = np.linalg.norm(np.diff(self.vertices, axis=0), axis=1)
+        self.to_goal = np.concatenate([np.cumsum(seg[::-1])[::-1], [0.0]])  # (M,) from each vertex
+        self.static_map = static_map
+
+    def __call__(self, p: np.ndarray) -> float:
+        """Shortest distance from ``p`` via a path vertex in line of sight (walls and props)."""
+        d = np.linalg.norm(self.vertices - p, axis=1) + self.to_goal
+        for i in np.argsort(d):
+            if self._visible(p, self.vertices[i]):
+                return float(d[i])
+        return float(d.min())
+
+    def _visible(self, a: np.ndarray, b: np.ndarray) -> bool:
+        n = max(2, int(np.linalg.norm(b - a) / 0.1))
+        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        return bool(np.all(static_clearance(pts, self.static_map.edges, self.static_map.discs) > 0.02))
+
+    def behind(self, p: np.ndarray, distance: float) -> np.ndarray:
+        """The route point ``distance`` back toward the start from ``p``'s closest route point."""
+        a, b = self.vertices[:-1], self.vertices[1:]
+        ab = b - a
+        t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-12), 0.0, 1.0)
+        i = int(np.argmin(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
+        along = self.to_goal[i + 1] + (1.0 - t[i]) * float(np.linalg.norm(ab[i])) + distance
+        j = int(np.searchsorted(-self.to_goal, -along))  # first vertex at most ``along`` from the goal
+        if j == 0:
+            return self.vertices[0].copy()
+        seg = self.to_goal[j - 1] - self.to_goal[j]
+        f = (along - self.to_goal[j]) / max(seg, 1e-12)
+        return self.vertices[j] + f * (self.vertices[j - 1] - self.vertices[j])
+
+    def direction(self, p: np.ndarray) -> np.ndarray:
+        """(2,) unit vector from ``p`` toward the next visible route vertex."""
+        d = np.linalg.norm(self.vertices - p, axis=1) + self.to_goal
+        for i in np.argsort(d):
+            if self._visible(p, self.vertices[i]) and np.linalg.norm(self.vertices[i] - p) > 0.05:
+                v = self.vertices[i] - p
+                return v / np.linalg.norm(v)
+        v = self.vertices[-1] - p
+        return v / max(float(np.linalg.norm(v)), 1e-9)
+
+
+class RolloutExpert(PrivilegedExpert):
+    """The batched expert, overruled by real-world rollouts of a few strategies near people."""
+
+    def __init__(self, context: Any, params: ExpertParams | None = None,
+                 rollout: RolloutParams | None = None):
+        self.rollout = rollout or RolloutParams()
+        super().__init__(context, params)
+        self._assertive = replace(self.params, w_social=0.5, margin=0.05)  # people assumed to yield
+
+    def reset(self, seed: int) -> None:
+        super().reset(seed)
+        self._route: RouteCostToGo | None = None
+        self._strategy = "cautious"
+        self._left = 0
+        self._stalled_s = 0.0
+        self._deadlocks = 0
+        self.deliberations = 0
+        self.counts = {s: 0 for s in STRATEGIES}
+
+    # ----------------------------------------------------------------------- strategies
+    def _controller(self, name: str, world: Any) -> Callable[[Any], tuple[np.ndarray, float]]:
+        """A fresh closed-loop controller: world -> (world-frame velocity (2,), yaw rate)."""
+        lim, dt = self.context.robot, self.context.control_period
+        if name in ("cautious", "assertive"):
+            expert = PrivilegedExpert(self.context, self.params if name == "cautious" else self._assertive)
+            state = {"plan": None, "age": 0}
+
+            def batched(w: Any) -> tuple[np.ndarray, float]:
+                if state["plan"] is None or state["age"] >= self.params.replan_every:
+                    state["plan"], _ = expert.choose(w)
+                    state["age"] = 0
+                else:
+                    state["plan"] = np.concatenate([state["plan"][1:], state["plan"][-1:]])
+                state["age"] += 1
+                return self._follow(w, state["plan"])
+            return batched
+        if name == "route":
+            def route(w: Any) -> tuple[np.ndarray, float]:
+                pos = w.robot_position
+                direction = self._route.direction(pos)
+                speed = self._capped_speed(pos, lim.max_speed)
+                if self._blocked(w, direction):
+                    speed = 0.0
+                return self._drive(w, direction * speed)
+            return route
+        if name == "wait":
+            return lambda w: self._drive(w, np.zeros(2))
+        if name == "back_off":
+            back = min(self.rollout.max_back, self.rollout.back_distance * max(1, self._deadlocks))
+            return self._go_to(self._route.behind(world.robot_position, back))
+        pos0 = world.robot_position.copy()
+        d0 = self._route.direction(pos0)
+        normal = np.array([-d0[1], d0[0]])
+        spot = max((self._free_spot(pos0, side * normal, world) for side in (1.0, -1.0)),
+                   key=lambda p: float(np.linalg.norm(p - pos0)))
+        return self._go_to(spot)
+
+    def _go_to(self, spot: np.ndarray) -> Callable[[Any], tuple[np.ndarray, float]]:
+        """A controller that drives to ``spot`` (slowing on arrival) and stands there."""
+        max_speed = 0.6 * self.context.robot.max_speed
+
+        def go_to(w: Any) -> tuple[np.ndarray, float]:
+            to = spot - w.robot_position
+            dist = float(np.linalg.norm(to))
+            speed = min(max_speed, 2.0 * dist)
+            return self._drive(w, to / max(dist, 1e-9) * speed if dist > 0.03 else np.zeros(2))
+        return go_to
+
+    def _free_spot(self, pos: np.ndarray, lateral: np.ndarray, world: Any) -> np.ndarray:
+        """The farthest point up to ``yield_offset`` sideways that keeps static clearance."""
+        r = self.context.robot.radius
+        sm = world.static_map
+        for f in (1.0, 0.75, 0.5, 0.25):
+            p = pos + f * self.rollout.yield_offset * lateral
+            if static_clearance(p[None], sm.edges, sm.discs)[0] > r + 0.08:
+                return p
+        return pos.copy()
+
+    def _capped_speed(self, pos: np.ndarray, speed: float) -> float:
+        lim = self.context.robot
+        d = float(np.linalg.norm(pos - self._goal))
+        return min(speed, math.sqrt(2.0 * lim.max_accel * max(d - 0.05, 0.0)) + 0.05)
+
+    def _blocked(self, world: Any, direction: np.ndarray) -> bool:
+        """A participant in the robot's lane within ``block_distance`` (edge to edge)."""
+        act = world.active & ~world.left
+        if not np.any(act):
+            return False
+        rel = world.participant_positions()[act] - world.robot_position
+        ahead = rel @ direction
+        lateral = np.abs(rel @ np.array([-direction[1], direction[0]]))
+        reach = world.specs.radii[act] + self.context.robot.radius + 0.05
+        return bool(np.any((ahead > 0) & (ahead - reach < self.rollout.block_distance) & (lateral < reach)))
+
+    def _drive(self, world: Any, v_world: np.ndarray) -> tuple[np.ndarray, float]:
+        """A desired world velocity as a command the base can execute (pursuit for a unicycle)."""
+        dt = self.context.control_period
+        traj = np.outer(np.arange(1, 9) * dt, v_world)  # 0.8 s straight ahead at v_world
+        return self._follow(world, traj + world.robot_position)
+
+    def _follow(self, world: Any, plan_world: np.ndarray) -> tuple[np.ndarray, float]:
+        frame = Frame2D(world.robot_position, float(world.robot_heading))
+        cmd = trajectory_to_command(frame.points_to_frame(plan_world), self.context.control_period,
+                                    self.context.robot)
+        return frame.vectors_to_world(np.array([cmd.vx, cmd.vy])), float(cmd.yaw_rate)
+
+    # ------------------------------------------------------------------------- rollouts
+    def _score(self, world: Any, name: str) -> tuple[float, float]:
+        """Play strategy ``name`` for ``horizon`` cycles on ``world`` (which it changes).
+
+        Returns (score [m], the robot's route progress [m])."""
+        rp = self.rollout
+        start = self._route(world.robot_position)
+        control = self._controller(name, world)
+        penalty = 0.0
+        for _ in range(rp.stall_horizon if self._stalled_s >= rp.stall_s else rp.horizon):
+            v, yaw_rate = control(world)
+            facts = world.step(v, yaw_rate)
+            clear = facts["min_clearance"]
+            hit_part = bool(clear.size and float(np.min(clear)) < 0.0)
+            if hit_part or facts["min_static_clearance"] < 0.0:
+                moving = np.asarray(facts["executed"][:2], dtype=float)
+                if hit_part:
+                    toward = world.participant_positions()[int(np.argmin(clear))] - world.robot_position
+                    toward_speed = float(moving @ toward) / max(float(np.linalg.norm(toward)), 1e-9)
+                else:
+                    toward_speed = float(np.linalg.norm(moving))
+                penalty += rp.w_collision + (rp.w_fault if toward_speed > rp.fault_speed else 0.0)
+                break
+            if clear.size:
+                penalty += rp.w_close * float(np.min(clear) < rp.close_margin)
+            if float(np.linalg.norm(world.robot_position - self._goal)) <= self._goal_tolerance:
+                return penalty - 1.0, start  # reached: better than any position short of it
+        left = self._route(world.robot_position)
+        return penalty + left + rp.w_others * self._others_to_go(world), start - left
+
+    @staticmethod
+    def _others_to_go(world: Any) -> float:
+        """[m] summed distance of the present reactive participants to their current targets."""
+        sp = world.specs
+        present = np.flatnonzero(world.active & ~world.left & sp.reactive)
+        pos = world.participant_positions()
+        total = 0.0
+        for i in present:
+            goals = sp.goals[i]
+            if len(goals):
+                total += float(np.linalg.norm(goals[min(int(world.goal_index[i]), len(goals) - 1)] - pos[i]))
+        return total
+
+    def deliberate(self, world: Any) -> str:
+        """Try every allowed strategy from the current state; returns the best one's name."""
+        stalled = self._stalled_s >= self.rollout.stall_s
+        names = [s for s in STRATEGIES if (s not in WAITING or not stalled) and (s != "back_off" or stalled)]
+        snap = world.snapshot()
+        scores, progress = {}, {}
+        try:
+            for name in names:
+                scores[name], progress[name] = self._score(world, name)
+                world.restore(snap)
+        finally:
+            world.restore(snap)
+        scores["cautious"] = scores.get("cautious", math.inf) - self.rollout.prefer_cautious
+        self.deliberations += 1
+        best = min(scores, key=scores.get)
+        if stalled and max(progress.values()) < self.rollout.min_progress:
+            self._deadlocks += 1  # no way forward: make room, farther each time
+            return "back_off"
+        return best
+
+    def _in_conflict(self, world: Any) -> bool:
+        act = world.active & ~world.left
+        if not np.any(act):
+            return False
+        gap = (np.linalg.norm(world.participant_positions()[act] - world.robot_position, axis=1)
+               - world.specs.radii[act] - self.context.robot.radius)
+        return bool(np.min(gap) < self.rollout.conflict_range)
+
+    def _plan(self, observation: Observation, tracks: Tracks, forecast: Forecast | None) -> Plan:
+        world = getattr(self._loop, "world", None)
+        if world is None:
+            return super()._plan(observation, tracks, forecast)
+        dt = self.context.control_period
+        if self._route is None:
+            sc = world.scenario
+            self._goal = world.route.goal.copy()
+            self._goal_tolerance = float(sc.episode.goal_tolerance)
+            self._route = RouteCostToGo(world.static_map, world.robot_position, self._goal,
+                                        self.context.robot.radius + 0.05, (0.0, 0.0, *sc.world.size))
+        speed = float(np.linalg.norm(world.robot_velocity))
+        near = self._in_conflict(world)
+        self._stalled_s = self._stalled_s + dt if (speed < self.rollout.stall_speed and near) else 0.0
+        if self._left <= 0:
+            if near:
+                self._strategy = self.deliberate(world)
+            else:
+                self._strategy = "cautious"
+            self._control = self._controller(self._strategy, world)
+            deadlock = self._strategy == "back_off" and self._stalled_s >= self.rollout.stall_s
+            self._left = self.rollout.back_cycles if deadlock else self.rollout.commit_cycles
+            self.counts[self._strategy] += 1
+        self._left -= 1
+        v_world, yaw_rate = self._control(world)
+        # The plan: the command held over the horizon (the data generator records the motion).
+        frame = observation.frame
+        v = frame.vectors_to_frame(v_world)
+        traj = np.outer(np.arange(1, self.context.horizon_steps + 1) * dt, v)
+        command = Command(float(v[0]), float(v[1]), yaw_rate)
+        if self.context.robot.kinematics != "holonomic":  # forward speed along the heading only
+            heading = np.array([math.cos(world.robot_heading), math.sin(world.robot_heading)])
+            command = Command(float(v_world @ heading), 0.0, yaw_rate)
+        return Plan(stamp=observation.stamp, trajectory=traj, dt=dt, command=command,
+                    diagnostics={"strategy": self._strategy, "deliberations": self.deliberations})
+
+
+__all__ = ["RolloutExpert", "RolloutParams", "RouteCostToGo", "STRATEGIES"]
