@@ -1,9 +1,15 @@
 """Run a scenario for a number of episodes and write the results (``jppd run``).
 
 Files in ``out``: ``episodes.jsonl`` (one object per episode, deterministic for a seed),
-``timings.jsonl`` (wall-clock latencies, which legitimately vary), ``summary.json``, and with
-``plot``/``record`` a PNG / rerun ``.rrd`` per episode. Files are written to a temporary name
-and renamed, so an interrupted run never leaves a half-written file.
+``timings.jsonl`` (wall-clock latencies, which legitimately vary), ``summary.json``, ``run.json``
+(what the episodes are of: scenario fingerprint, planner, suite seed, simulator), and with
+``plot``/``record`` a PNG / rerun ``.rrd`` per episode.
+
+Each episode is appended to ``episodes.jsonl`` and ``timings.jsonl`` (flushed and fsynced) as it
+finishes, after its PNG / ``.rrd``; a rerun of the same command into the same ``out`` keeps the
+finished episodes, drops a torn last line, and plays only the rest, so an interrupted run ends
+with the same ``episodes.jsonl`` as an uninterrupted one. ``summary.json`` is written (to a
+temporary name, then renamed) at the end.
 """
 
 from __future__ import annotations
@@ -14,9 +20,10 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, TextIO
 
 from jppd_core import config
+from jppd_core.errors import ConfigError
 from jppd_core.history import EpisodeHistory
 from jppd_core.loop import ClosedLoop, Stack, build_stack
 from jppd_core.metrics import episode_metrics, latency_summary
@@ -26,9 +33,12 @@ from jppd_core.summary import summarize
 
 
 def atomic_write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temporary file and a rename."""
+    """Write ``text`` to ``path`` via a temporary file (fsynced) and a rename."""
     tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
+    with open(tmp, "w") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
@@ -60,28 +70,132 @@ def run_episodes(
     keep_histories: bool = False,
     on_episode: Callable[[int, EpisodeHistory, dict], None] | None = None,
     progress: bool = False,
+    done: dict[int, tuple[dict[str, Any], dict[str, Any] | None]] | None = None,
+    on_finished: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
 ) -> RunResult:
-    """Play ``episodes`` episodes of suite seed ``seed`` (episode seeds ``stride * seed + e``)."""
-    loop = ClosedLoop(scenario, stack)
+    """Play ``episodes`` episodes of suite seed ``seed`` (episode seeds ``stride * seed + e``).
+
+    Args:
+        on_episode: called with (index, history, record) after each episode played.
+        done: episode index -> (record, timing or None) of episodes finished by an earlier,
+            interrupted run; they are not played again and take their place in the result.
+        on_finished: called with (record, timing) after ``on_episode``, for each episode played.
+    """
+    done = done or {}
+    loop = ClosedLoop(scenario, stack) if len(done) < episodes else None
     records, timings, histories = [], [], []
     started = time.perf_counter()
+    todo = sum(1 for e in range(episodes) if e not in done)
+    played = 0
     for e in range(episodes):
+        if e in done:
+            record, timing = done[e]
+            records.append(record)
+            if timing is not None:
+                timings.append(timing)
+            continue
         es = derive_seed(seed, e, scenario.seeds.episode_stride)
         history = loop.run(es)
         record = episode_record(history, scenario, seed, e)
+        timing = {"episode_seed": es, "planner": history.planner, "stages": latency_summary(history)}
         records.append(record)
-        timings.append({"episode_seed": es, "planner": history.planner, "stages": latency_summary(history)})
+        timings.append(timing)
         if on_episode is not None:
             on_episode(e, history, record)
+        if on_finished is not None:
+            on_finished(record, timing)
         if keep_histories:
             histories.append(history)
+        played += 1
         if progress:
-            done = e + 1
             elapsed = time.perf_counter() - started
-            eta = elapsed / done * (episodes - done)
-            print(f"  episode {done}/{episodes} seed {es}: {history.outcome:9s} "
+            eta = elapsed / played * (todo - played)
+            print(f"  episode {e + 1}/{episodes} seed {es}: {history.outcome:9s} "
                   f"({elapsed:.0f} s elapsed, about {eta:.0f} s left)", file=sys.stderr, flush=True)
     return RunResult(records, timings, summarize(records), histories)
+
+
+def _read_jsonl(path: Path) -> list[dict[str, Any]]:
+    """The complete lines of a JSON-lines file; a torn last line (a kill mid-write) is cut off."""
+    if not path.exists():
+        return []
+    rows, good = [], 0
+    with open(path, "rb") as fh:
+        data = fh.read()
+    for line in data.splitlines(keepends=True):
+        if not line.endswith(b"\n"):
+            break
+        try:
+            row = json.loads(line)
+        except ValueError:
+            break
+        if not isinstance(row, dict):
+            break
+        rows.append(row)
+        good += len(line)
+    if good < len(data):
+        with open(path, "r+b") as fh:
+            fh.truncate(good)
+            fh.flush()
+            os.fsync(fh.fileno())
+    return rows
+
+
+class EpisodeLog:
+    """``out/episodes.jsonl`` and ``out/timings.jsonl`` of one ``jppd run``, appended per episode.
+
+    ``run.json`` names what the episodes are of; resuming into a folder whose ``run.json``
+    describes another run (scenario, planner, suite seed or simulator) is refused.
+    """
+
+    def __init__(self, out: Path, identity: dict[str, Any], episodes: int):
+        self.out = out
+        path = out / "run.json"
+        if path.exists():
+            try:
+                old = json.loads(path.read_text())
+            except ValueError:
+                old = None
+            if old != identity:
+                what = (", ".join(k for k in identity if not isinstance(old, dict) or old.get(k) != identity[k])
+                        or "the file")
+                raise ConfigError(f"{path}: found episodes of another run (its {what} differ); expected the "
+                                  f"same scenario, planner, seed and simulator to resume, or a fresh --out")
+        elif (out / "episodes.jsonl").exists():
+            raise ConfigError(f"{out / 'episodes.jsonl'}: found episodes without a run.json (an older jppd run); "
+                              f"expected a fresh --out, or that folder's files removed")
+        records = _read_jsonl(out / "episodes.jsonl")
+        beyond = sorted({int(r.get("episode", -1)) for r in records} - set(range(episodes)))
+        if beyond:
+            raise ConfigError(f"{out / 'episodes.jsonl'}: found episode(s) up to {beyond[-1]}; expected "
+                              f"--episodes {beyond[-1] + 1} or more to resume this run, or a fresh --out")
+        by_seed = {int(t["episode_seed"]): t for t in _read_jsonl(out / "timings.jsonl") if "episode_seed" in t}
+        self.done = {int(r["episode"]): (r, by_seed.get(int(r["episode_seed"]))) for r in records}
+        out.mkdir(parents=True, exist_ok=True)
+        if not path.exists():
+            atomic_write_text(path, json.dumps(identity, indent=2, sort_keys=True) + "\n")
+        # timings whose episode record never made it (a kill between the two appends) are dropped
+        kept = [t for _, t in self.done.values() if t is not None]
+        atomic_write_text(out / "timings.jsonl", "".join(json.dumps(t, sort_keys=True) + "\n" for t in kept))
+        self._files: dict[str, TextIO] = {}
+
+    def _append(self, name: str, row: dict[str, Any]) -> None:
+        fh = self._files.get(name)
+        if fh is None:
+            fh = self._files[name] = open(self.out / name, "a")
+        fh.write(json.dumps(row, sort_keys=True) + "\n")
+        fh.flush()
+        os.fsync(fh.fileno())
+
+    def append(self, record: dict[str, Any], timing: dict[str, Any]) -> None:
+        """Append one finished episode: its timing first, then its record (which marks it done)."""
+        self._append("timings.jsonl", timing)
+        self._append("episodes.jsonl", record)
+
+    def close(self) -> None:
+        for fh in self._files.values():
+            fh.close()
+        self._files.clear()
 
 
 def write_results(out: Path, result: RunResult) -> None:
@@ -122,7 +236,22 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
         if record:
             record_episode(history, static_map, out / f"{stem}.rrd", plans=history.planned_trajectories)
 
-    result = run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress)
-    if out is not None:
-        write_results(out, result)
+    if out is None:
+        return run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress)
+    from jppd_core.suite import scenario_fingerprint
+
+    same = stack.planner_name == scenario.stack.planner.type
+    planner_spec = {"type": stack.planner_name, "params": dict(scenario.stack.planner.params) if same else {}}
+    identity = json.loads(json.dumps(  # as it reads back from run.json
+        {"scenario": scenario.name, "scenario_fingerprint": scenario_fingerprint(scenario),
+         "planner": planner_spec, "seed": seed, "simulator": simulator_fingerprint()}, sort_keys=True))
+    log = EpisodeLog(out, identity, episodes)
+    if log.done and progress:
+        print(f"resuming {out}: {len(log.done)} of {episodes} episode(s) already done", file=sys.stderr, flush=True)
+    try:
+        result = run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress,
+                              done=log.done, on_finished=log.append)
+    finally:
+        log.close()
+    write_results(out, result)  # the same rows, in episode order: rewritten whole, then renamed
     return result

@@ -175,3 +175,38 @@ def test_negative_seed_is_one_line_and_the_seeds_are_printed_first(tmp_path: Pat
     assert r.returncode == 0, r.stderr
     first = r.stderr.splitlines()[0]
     assert first == "plaza_crossing: 2 episode(s), suite seed 3: episode seeds 600-601, planner straight", first
+
+
+def test_run_appends_each_episode_and_resumes_after_an_interruption(tmp_path: Path, monkeypatch, capsys) -> None:
+    # issue 20 item 5: every episode was kept in memory and written at the end; a kill lost them all
+    from jppd_core import runner
+
+    args = ["run", PLAZA, "--planner", "straight", "--episodes", "3", "--set", "episode.time_limit=3"]
+    whole, cut = tmp_path / "whole", tmp_path / "cut"
+    assert main([*args, "--out", str(whole)]) == 0
+    real_run, calls = runner.ClosedLoop.run, []
+
+    def interrupted(self, seed):
+        calls.append(seed)
+        if len(calls) == 3:
+            raise KeyboardInterrupt  # Ctrl-C during the third episode
+        return real_run(self, seed)
+
+    monkeypatch.setattr(runner.ClosedLoop, "run", interrupted)
+    assert main([*args, "--out", str(cut)]) == 130
+    kept = (cut / "episodes.jsonl").read_text().splitlines()
+    assert [json.loads(line)["episode"] for line in kept] == [0, 1]  # on disk as each finished
+    assert not (cut / "summary.json").exists()
+    with open(cut / "episodes.jsonl", "a") as fh:
+        fh.write('{"episode": 2, "torn')  # and a kill in the middle of writing the third
+    monkeypatch.setattr(runner.ClosedLoop, "run", real_run)
+    capsys.readouterr()
+    assert main([*args, "--out", str(cut)]) == 0
+    assert f"resuming {cut}: 2 of 3 episode(s) already done" in capsys.readouterr().err
+    assert (cut / "episodes.jsonl").read_bytes() == (whole / "episodes.jsonl").read_bytes()
+    assert (cut / "summary.json").read_bytes() == (whole / "summary.json").read_bytes()
+    assert len((cut / "timings.jsonl").read_text().splitlines()) == 3
+    # another run into the same folder is refused, naming what differs
+    assert main([*args[:3], "orca", *args[4:], "--out", str(cut)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()[1:]
+    assert line.startswith(f"{cut / 'run.json'}: found episodes of another run (its planner")
