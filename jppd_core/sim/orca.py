@@ -166,18 +166,19 @@ def _agent_lines(
     # Non-candidates sort last (stable: ties by index), so they never displace a candidate.
     key = np.where(cand, relx_all * relx_all + rely_all * rely_all, np.inf)
     order = np.argsort(key, axis=1, kind="stable")[:, :k_max]
-    valid = np.take_along_axis(cand, order, axis=1)
+    at = np.arange(m)[:, None]  # row index for gathering along axis 1 (np.take_along_axis)
+    valid = cand[at, order]
     k = int(valid.sum(axis=1).max())
     order, valid = order[:, :k], valid[:, :k]
 
     # Masked slots get harmless stand-in geometry (far apart, at rest) so that nothing computed
     # for them can be NaN; their results are discarded below anyway.
-    relx = np.where(valid, np.take_along_axis(relx_all, order, axis=1), 1.0e3)
-    rely = np.where(valid, np.take_along_axis(rely_all, order, axis=1), 0.0)
+    relx = np.where(valid, relx_all[at, order], 1.0e3)
+    rely = np.where(valid, rely_all[at, order], 0.0)
     rvx = np.where(valid, vel_m[:, None, 0] - vel[order, 0], 0.0)
     rvy = np.where(valid, vel_m[:, None, 1] - vel[order, 1], 0.0)
     comb = np.where(valid, rad_m[:, None] + rad[order], 1.0)
-    share = np.where(valid, np.take_along_axis(resp, order, axis=1), 0.5)
+    share = np.where(valid, resp[at, order], 0.5)
     below = ids_m[:, None] < ids[order]  # only breaks the tie of exactly coincident agents
 
     dist_sq = relx * relx + rely * rely
@@ -282,14 +283,15 @@ def _static_lines(
         z = np.zeros((m, 0))
         return z, z, z, z, np.zeros((m, 0), dtype=bool)
     order = np.argsort(np.where(valid, d, np.inf), axis=1, kind="stable")
-    valid = np.take_along_axis(valid, order, axis=1)
+    at = np.arange(m)[:, None]  # row index for gathering along axis 1 (np.take_along_axis)
+    valid = valid[at, order]
     q = int(valid.sum(axis=1).max())
     order, valid = order[:, :q], valid[:, :q]
-    d = np.take_along_axis(d, order, axis=1)
+    d = d[at, order]
     d_safe = np.where(valid, d, 1.0)
-    nx = np.take_along_axis(cx, order, axis=1) / d_safe
-    ny = np.take_along_axis(cy, order, axis=1) / d_safe
-    b = np.take_along_axis(bound, order, axis=1)
+    nx = cx[at, order] / d_safe
+    ny = cy[at, order] / d_safe
+    b = bound[at, order]
     # Valid side of an RVO2 line is left of its direction: direction (-n_y, n_x), point b n.
     return _benign(b * nx, b * ny, -ny, nx, valid)
 

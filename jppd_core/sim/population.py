@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jppd_core import config
-from jppd_core.sim.geometry import swept_static_clearance
+from jppd_core.sim.geometry import swept_static_clearances
 from jppd_core.sim.recorded import RecordedStreams, streams_from_config
 from jppd_core.sim.scripted import ScriptedObstacles, draw_scripted
 from jppd_core.streams import stream, stream_int
@@ -60,16 +60,56 @@ def _uniform_in(rng: np.random.Generator, rect: config.Rect) -> np.ndarray:
 
 
 def _free_point(rng, rect, radius, keep_clear, static_map, taken) -> np.ndarray:
-    """A uniform point in ``rect`` clear of the keep-clear discs, props and earlier spawns."""
-    p = _uniform_in(rng, rect)
-    for _ in range(MAX_TRIES):
-        ok = all(np.linalg.norm(p - c) >= r + radius for c, r in keep_clear)
-        ok = ok and swept_static_clearance(p, p, radius, static_map) > 0.05
-        ok = ok and all(np.linalg.norm(p - q) >= radius + rq + 0.1 for q, rq in taken)
+    """A uniform point in ``rect`` clear of the keep-clear discs, props and earlier spawns.
+
+    Draw k is tried k-th; up to ``MAX_TRIES`` are tried and the draw after the last failure is
+    accepted untested (a crowded rectangle: pymunk separates overlaps). Candidates are drawn and
+    screened in blocks, then the generator is rewound and advanced by exactly the draws the
+    one-at-a-time loop makes, so the result and the stream's state are those of that loop.
+    """
+    lo, hi = np.array(rect.min), np.array(rect.max)
+    state = rng.bit_generator.state
+    done = 0  # draws screened so far
+    for block in (8, MAX_TRIES + 1 - 8):
+        cand = lo + rng.random((block, 2)) * (hi - lo)  # row k equals the (done + k)-th _uniform_in
+        tried = cand[: max(0, min(block, MAX_TRIES - done))]
+        k = _first_free(tried, radius, keep_clear, static_map, taken)
+        if k is not None or done + block > MAX_TRIES:
+            used = done + (k + 1 if k is not None else block)
+            rng.bit_generator.state = state
+            rng.random((used, 2))  # the draws the loop made
+            return cand[k if k is not None else block - 1].copy()
+        done += block
+    raise AssertionError("unreachable")
+
+
+def _first_free(p: np.ndarray, radius: float, keep_clear, static_map: StaticMap, taken) -> int | None:
+    """Index of the first of the points ``p`` (K, 2) that passes the spawn tests, or None.
+
+    A vectorised screen (with a 1e-9 m margin against rounding) leaves the candidates that can
+    pass; each of those, in order, then takes the exact one-point tests.
+    """
+    if not len(p):
+        return None
+    static_ok = swept_static_clearances(p, p, radius, static_map) > 0.05
+    maybe = static_ok.copy()
+    for c, r in keep_clear:
+        d = p - np.asarray(c, dtype=float)
+        maybe &= np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]) >= r + radius - 1e-9
+    if taken and maybe.any():
+        q = np.array([t[0] for t in taken], dtype=float).reshape(-1, 2)
+        rq = np.array([t[1] for t in taken], dtype=float)
+        dx = p[:, 0, None] - q[None, :, 0]
+        dy = p[:, 1, None] - q[None, :, 1]
+        maybe &= np.all(np.sqrt(dx * dx + dy * dy) >= radius + rq[None, :] + 0.1 - 1e-9, axis=1)
+    for k in np.flatnonzero(maybe):
+        pk = p[k]
+        ok = all(np.linalg.norm(pk - c) >= r + radius for c, r in keep_clear)
+        ok = ok and bool(static_ok[k])
+        ok = ok and all(np.linalg.norm(pk - q) >= radius + rq + 0.1 for q, rq in taken)
         if ok:
-            return p
-        p = _uniform_in(rng, rect)
-    return p  # a crowded rectangle: accept the last draw (pymunk separates overlaps)
+            return int(k)
+    return None
 
 
 def _band(rng: np.random.Generator, band: tuple[float, float]) -> float:
