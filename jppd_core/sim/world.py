@@ -393,18 +393,56 @@ class World:
             should[self.recorded_rows] = self._recorded_state(self.time)[2]
         # Only the rows that change are visited, in index order as before: an entry made earlier
         # in this pass counts for the spawn check of a later row.
-        for i in np.flatnonzero(should != self.active):
+        change = np.flatnonzero(should != self.active)
+        if not len(change):
+            return
+        entering = change[should[change] & ~self._timed[change]]
+        check = self._spawn_checks(entering)
+        entered: list[int] = []
+        for i in change:
             timed = bool(self._timed[i])
-            if should[i] and not timed and self._spawn_blocked(i):
+            if should[i] and not timed and (check(i) or self._blocked_by(i, entered)):
                 continue  # someone stands on the spawn point: enter once it is clear
             if should[i]:
                 self.active[i] = True
                 self.shapes[i].filter = pymunk.ShapeFilter(group=1) if timed else pymunk.ShapeFilter()
+                entered.append(i)
             else:
                 self.active[i] = False
                 self.shapes[i].filter = NOTHING
                 self.bodies[i].velocity = (0.0, 0.0)
                 self._state_cache = None
+
+    def _spawn_checks(self, rows: np.ndarray):
+        """``_spawn_blocked`` for the rows of ``rows``, against the robot and the participants
+        active before this pass, with every (row, participant) gap computed at once (the same
+        arithmetic per pair). The returned check counts only those still active when asked."""
+        pos = self._body_state()[0].copy()
+        r = self.specs.radii + SPAWN_CLEARANCE_M
+        others = np.flatnonzero(self.active)
+        row_of = {int(i): k for k, i in enumerate(rows)}
+        hit = np.zeros((len(rows), len(others)), bool)
+        if len(rows) and len(others):
+            off = pos[others + 1][None, :, :] - pos[rows + 1][:, None, :]  # (C, A, 2)
+            gaps = np.linalg.norm(off, axis=-1) - self.specs.radii[others][None, :]
+            hit = gaps < r[rows][:, None]
+
+        def check(i: int) -> bool:
+            if self.robot_present and np.linalg.norm(pos[i + 1] - self.robot_position) < r[i] + self.scenario.robot.radius:
+                return True
+            return bool(np.any(hit[row_of[int(i)]] & self.active[others]))
+
+        return check
+
+    def _blocked_by(self, i: int, entered: list[int]) -> bool:
+        """Whether participant i's spawn disc is within SPAWN_CLEARANCE_M of one who entered
+        earlier in this pass (``_spawn_blocked``'s test against those rows)."""
+        if not entered:
+            return False
+        pos = self._body_state()[0]
+        rows = np.asarray(entered)
+        gaps = np.linalg.norm(pos[rows + 1] - pos[i + 1], axis=1) - self.specs.radii[rows]
+        return bool(np.any(gaps < self.specs.radii[i] + SPAWN_CLEARANCE_M))
 
     def _spawn_blocked(self, i: int) -> bool:
         """True when participant i's spawn disc is within SPAWN_CLEARANCE_M of the robot or anyone present.
