@@ -4,7 +4,11 @@ The decision step is what the issue budgets (about 3 ms for 16 participants): pe
 field of view, line of sight) + preferred velocities + ORCA / social force. The cycle adds the
 physics substeps with the swept clearance checks and the robot's sensing (LiDAR, detections).
 
-    python benchmarks/world_step.py [--participants 16] [--cycles 300] [--warmup 20]
+    python benchmarks/world_step.py [--participants 16] [--cycles 300] [--warmup 20] [--old-tree DIR]
+
+With ``--old-tree`` (a worktree of an older commit, e.g. ``git worktree add /tmp/jppd_old 7130cfb``)
+the same measurement runs in a subprocess on that tree's simulator (its core first on
+``PYTHONPATH``) right after this one, and the report adds old / new per stage.
 """
 
 from __future__ import annotations
@@ -15,6 +19,9 @@ for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[var] = "1"
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -32,6 +39,8 @@ def main() -> None:
     parser.add_argument("--cycles", type=int, default=300)
     parser.add_argument("--warmup", type=int, default=20)
     parser.add_argument("--seed", type=int, default=1000)
+    parser.add_argument("--old-tree", type=Path, default=None, help="worktree of the old commit to compare with")
+    parser.add_argument("--json", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
     n = args.participants
     # The plaza's populations are 6 + 5 + 2 + 1 + 1; the first one takes the difference.
@@ -59,11 +68,30 @@ def main() -> None:
             cycle.append(t2 - t1)
             sense.append(t3 - t2)
     active = int(world.active.sum())
+    stages = {"decision step": decide, "world.step (decision + 10 substeps)": cycle,
+              "observe (LiDAR 450 beams + detections)": sense}
+    medians = {k: float(np.median(1e3 * np.asarray(v))) for k, v in stages.items()}
+    if args.json:
+        print(json.dumps(medians))
+        return
     print(f"participants: {world.specs.count} ({active} active at the end), cycles: {args.cycles}, "
           f"threads: 1, load average: {os.getloadavg()[0]:.2f}")
-    for name, xs in (("decision step", decide), ("world.step (decision + 10 substeps)", cycle), ("observe (LiDAR 450 beams + detections)", sense)):
+    old = None
+    if args.old_tree is not None:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(args.old_tree), str(args.old_tree / "plugins")]))
+        cmd = [sys.executable, str(Path(__file__).resolve()), "--participants", str(n), "--cycles", str(args.cycles),
+               "--warmup", str(args.warmup), "--seed", str(args.seed), "--json"]
+        res = subprocess.run(cmd, env=env, cwd="/", capture_output=True, text=True)
+        if res.returncode != 0:
+            sys.exit(f"world_step: the run on {args.old_tree} failed:\n{res.stderr[-3000:]}")
+        old = json.loads(res.stdout.strip().splitlines()[-1])
+        print(f"old tree: {args.old_tree} (load average after it: {os.getloadavg()[0]:.2f})")
+    for name, xs in stages.items():
         ms = 1e3 * np.asarray(xs)
-        print(f"{name:42s} median {np.median(ms):6.2f} ms   p95 {np.percentile(ms, 95):6.2f} ms")
+        line = f"{name:42s} median {np.median(ms):6.2f} ms   p95 {np.percentile(ms, 95):6.2f} ms"
+        if old is not None:
+            line += f"   old median {old[name]:6.2f} ms   old/new {old[name] / np.median(ms):5.2f}x"
+        print(line)
 
 
 if __name__ == "__main__":
