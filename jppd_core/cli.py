@@ -41,7 +41,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {args.episodes} episode(s), {seeds}, planner "
           f"{args.planner or scenario.stack.planner.type}", file=sys.stderr)
     result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
-                          record=args.record, plot=args.plot)
+                          record=args.record, plot=args.plot, trust_checkpoint=args.trust_checkpoint)
     print(format_summary_table(result.summary))
     if out is not None:
         print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json"
@@ -123,6 +123,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--planner", help="planner name, replacing the scenario's stack.planner")
     run.add_argument("--out", help="output directory for episodes.jsonl, timings.jsonl, summary.json")
     run.add_argument("--record", action="store_true", help="write a rerun .rrd per episode (no network; to --out, default runs/SCENARIO)")
+    run.add_argument("--trust-checkpoint", action="store_true",
+                     help="load checkpoints that have no recorded sha256 (said on stderr, logged in run.json)")
     run.add_argument("--plot", action="store_true", help="write a PNG per episode (to --out, default runs/SCENARIO)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario key, e.g. participants.scripted.count=16 (repeatable)")

@@ -100,18 +100,21 @@ def build_stack(
     registry: Any,
     faults: FaultHooks | None = None,
     overrides: dict[str, config.ComponentSpec] | None = None,
+    extras: dict[str, Any] | None = None,
 ) -> Stack:
     """Create the scenario's components through the registry (guidance first: planners get it).
 
     Every component receives ``extras["faults"]`` (the fault hooks: by default those of the
     scenario's ``faults`` section, ``jppd_core.fault_injection.fault_hooks``); planners and
-    filters also get ``extras["guidance"]``, the scenario's guidance instance.
+    filters also get ``extras["guidance"]``, the scenario's guidance instance. ``extras`` adds
+    run-wide settings for every component (``jppd run --trust-checkpoint``: ``trust_checkpoint``).
     """
     specs = {k: getattr(scenario.stack, k) for k in ("tracker", "predictor", "planner", "guidance", "safety_filter")}
     specs.update(overrides or {})
     hooks = faults if faults is not None else fault_hooks(scenario)
-    guidance = registry.create("guidance", specs["guidance"], component_context(scenario, {"faults": hooks}))
-    shared = {"faults": hooks, "guidance": guidance}
+    common = {**(extras or {}), "faults": hooks}
+    guidance = registry.create("guidance", specs["guidance"], component_context(scenario, common))
+    shared = {**common, "guidance": guidance}
     return Stack(
         tracker=registry.create("tracker", specs["tracker"], component_context(scenario, shared)),
         predictor=registry.create("predictor", specs["predictor"], component_context(scenario, shared)),

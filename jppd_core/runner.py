@@ -148,15 +148,18 @@ class EpisodeLog:
     describes another run (scenario, planner, suite seed or simulator) is refused.
     """
 
-    def __init__(self, out: Path, identity: dict[str, Any], episodes: int):
+    def __init__(self, out: Path, identity: dict[str, Any], episodes: int, logged: dict[str, Any] | None = None):
+        """``logged``: settings recorded in ``run.json`` (``sessions``) but not part of its identity."""
         self.out = out
         path = out / "run.json"
+        old: Any = None
         if path.exists():
             try:
                 old = json.loads(path.read_text())
             except ValueError:
                 old = None
-            if old != identity:
+            same = isinstance(old, dict) and {k: v for k, v in old.items() if k != "sessions"} == identity
+            if not same:
                 what = (", ".join(k for k in identity if not isinstance(old, dict) or old.get(k) != identity[k])
                         or "the file")
                 raise ConfigError(f"{path}: found episodes of another run (its {what} differ); expected the "
@@ -172,8 +175,11 @@ class EpisodeLog:
         by_seed = {int(t["episode_seed"]): t for t in _read_jsonl(out / "timings.jsonl") if "episode_seed" in t}
         self.done = {int(r["episode"]): (r, by_seed.get(int(r["episode_seed"]))) for r in records}
         out.mkdir(parents=True, exist_ok=True)
-        if not path.exists():
-            atomic_write_text(path, json.dumps(identity, indent=2, sort_keys=True) + "\n")
+        sessions = list(old.get("sessions", [])) if isinstance(old, dict) else []
+        if logged or sessions:
+            sessions.append(dict(logged or {}))
+        atomic_write_text(path, json.dumps({**identity, **({"sessions": sessions} if sessions else {})},
+                                           indent=2, sort_keys=True) + "\n")
         # timings whose episode record never made it (a kill between the two appends) are dropped
         kept = [t for _, t in self.done.values() if t is not None]
         atomic_write_text(out / "timings.jsonl", "".join(json.dumps(t, sort_keys=True) + "\n" for t in kept))
@@ -208,8 +214,12 @@ def write_results(out: Path, result: RunResult) -> None:
 
 def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: int, out: Path | None,
                  planner: str | None = None, record: bool = False, plot: bool = False,
-                 progress: bool = True) -> RunResult:
-    """Build the stack (optionally with another planner), run, and write everything to ``out``."""
+                 progress: bool = True, trust_checkpoint: bool = False) -> RunResult:
+    """Build the stack (optionally with another planner), run, and write everything to ``out``.
+
+    ``trust_checkpoint`` lets components load checkpoints without a recorded sha256 (they say so on
+    stderr); it is logged in ``run.json``.
+    """
     if (plot or record) and out is None:
         raise ValueError("run_scenario: plot and record write into out; give an output directory")
     overrides = None
@@ -217,7 +227,8 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
         # The scenario's planner params apply when it names the same planner (--set can tune it).
         same = scenario.stack.planner.type == planner
         overrides = {"planner": config.ComponentSpec(type=planner, params=scenario.stack.planner.params if same else {})}
-    stack = build_stack(scenario, registry, overrides=overrides)
+    stack = build_stack(scenario, registry, overrides=overrides,
+                        extras={"trust_checkpoint": True} if trust_checkpoint else None)
 
     def side_files(e: int, history: EpisodeHistory, _: dict) -> None:
         if out is None or not (plot or record):
@@ -245,7 +256,7 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
     identity = json.loads(json.dumps(  # as it reads back from run.json
         {"scenario": scenario.name, "scenario_fingerprint": scenario_fingerprint(scenario),
          "planner": planner_spec, "seed": seed, "simulator": simulator_fingerprint()}, sort_keys=True))
-    log = EpisodeLog(out, identity, episodes)
+    log = EpisodeLog(out, identity, episodes, {"trust_checkpoint": True} if trust_checkpoint else None)
     if log.done and progress:
         print(f"resuming {out}: {len(log.done)} of {episodes} episode(s) already done", file=sys.stderr, flush=True)
     try:

@@ -15,7 +15,7 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from jppd_core.errors import UserError  # noqa: E402
-from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint  # noqa: E402
+from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint, sha256_of  # noqa: E402
 from jppd_joint.features import FeatureSpec  # noqa: E402
 from jppd_joint.model_config import ModelConfig  # noqa: E402
 from jppd_joint.synthetic import synthetic_episode, write_synthetic_dataset  # noqa: E402
@@ -126,8 +126,16 @@ def test_checkpoint_refuses_a_hostile_pickle_without_running_it(tmp_path):
     bad = tmp_path / "evil.pt"
     with open(bad, "wb") as f:
         pickle.dump({"format": "jppd-checkpoint/1", "config": {}, "state_dict": Evil()}, f)
-    with pytest.raises(UserError, match="weights-only"):
+    with pytest.raises(UserError, match="no recorded sha256"):  # refused before anything unpickles it
         load_checkpoint(bad)
+    # with its sha256 given (or trusted), the weights-only loader still refuses it, in one clean line
+    for kwargs in ({"expect_sha256": sha256_of(bad)}, {"trust": True}):
+        with pytest.raises(UserError) as info:
+            load_checkpoint(bad, **kwargs)
+        (line,) = info.value.lines
+        assert line.startswith(f"{bad}: refused, not a weights-only checkpoint (Unsupported "), line
+        assert line.endswith("expected tensors and plain containers only"), line
+        assert "weights_only=False" not in line and "trust the source" not in line  # torch's advice is not quoted
     assert not marker.exists()
 
 
@@ -143,11 +151,11 @@ def test_checkpoint_checks_sha256_shapes_and_finite_values(tmp_path):
     state[name][0] = float("nan")
     torch.save({"format": "jppd-checkpoint/1", "config": model.cfg.model_dump(), "state_dict": state}, tmp_path / "n.pt")
     with pytest.raises(UserError, match="non-finite"):
-        load_checkpoint(tmp_path / "n.pt")
+        load_checkpoint(tmp_path / "n.pt", trust=True)  # no sidecar: trusted, then checked all the same
     state[name] = torch.zeros(3)
     torch.save({"format": "jppd-checkpoint/1", "config": model.cfg.model_dump(), "state_dict": state}, tmp_path / "s.pt")
     with pytest.raises(UserError, match="shape"):
-        load_checkpoint(tmp_path / "s.pt")
+        load_checkpoint(tmp_path / "s.pt", trust=True)
 
 
 @pytest.mark.parametrize("model", [{}, {"objective": "ddpm"}, {"layout": "agent_time", "attention": "unidirectional"}],
@@ -194,3 +202,85 @@ def test_ddp_with_two_gloo_processes(tmp_path, dataset):
                            "train", str(cfg)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     load_checkpoint(tmp_path / "d.pt")
+
+
+# ------------------------------------------------ integrity is mandatory (issue 20 item 2)
+SHIPPED = Path(__file__).resolve().parents[1] / "plugins" / "jppd_joint" / "checkpoints" / "jppd.pt"
+
+
+def _flipped(dst: Path) -> Path:
+    """The shipped jppd.pt with 16 bytes flipped in its weights (still a loadable zip)."""
+    data = bytearray(SHIPPED.read_bytes())
+    at = len(data) // 2
+    data[at:at + 16] = bytes(b ^ 0xFF for b in data[at:at + 16])
+    dst.write_bytes(bytes(data))
+    return dst
+
+
+def test_every_shipped_checkpoint_matches_the_table_in_code():
+    from jppd_joint.checkpoint import PLUGINS_ROOT, shipped_sha256
+    from jppd_joint.checkpoint_manifest import SHIPPED_SHA256
+
+    files = sorted(PLUGINS_ROOT.glob("jppd_*/checkpoints/*.pt"))
+    assert files and {f.relative_to(PLUGINS_ROOT).as_posix() for f in files} == set(SHIPPED_SHA256)
+    for f in files:
+        assert shipped_sha256(f) == sha256_of(f), f
+
+
+def test_a_checkpoint_without_a_recorded_sha256_is_refused_unless_given_or_trusted(tmp_path, capsys):
+    from jppd_joint.checkpoint import verify_checkpoint
+
+    own = tmp_path / "own.pt"
+    own.write_bytes(SHIPPED.read_bytes())  # a user's copy: not shipped, no sidecar
+    digest = sha256_of(own)
+    with pytest.raises(UserError) as info:
+        load_checkpoint(own)
+    (line,) = info.value.lines
+    assert line.startswith(f"{own}: no recorded sha256 (this file's is {digest})") and "checkpoint_sha256" in line
+    assert "--trust-checkpoint" in line
+    load_checkpoint(own, expect_sha256=digest)
+    assert verify_checkpoint(own, trust=True) == digest
+    assert "loaded unverified on trust_checkpoint" in capsys.readouterr().err
+    (tmp_path / "own.pt.sha256").write_text(f"{digest}  own.pt\n")
+    load_checkpoint(own)
+
+
+def test_flipped_bytes_are_refused_before_loading_even_with_a_replaced_sidecar(tmp_path, monkeypatch):
+    from jppd_joint import checkpoint as ck
+
+    bad = _flipped(tmp_path / "bad.pt")
+    with pytest.raises(UserError) as info:  # the config's sha256 (the original file's)
+        load_checkpoint(bad, expect_sha256=sha256_of(SHIPPED))
+    (line,) = info.value.lines
+    assert line.startswith(f"{bad}: sha256 {sha256_of(bad)} does not match {sha256_of(SHIPPED)} recorded in "
+                           f"checkpoint_sha256") and "refused before loading" in line
+    # a shipped file whose sidecar was rewritten to match: the table in code still refuses it
+    root = tmp_path / "plugins"
+    (root / "jppd_joint" / "checkpoints").mkdir(parents=True)
+    fake = _flipped(root / "jppd_joint" / "checkpoints" / "jppd.pt")
+    fake.with_suffix(".pt.sha256").write_text(f"{sha256_of(fake)}  jppd.pt\n")
+    monkeypatch.setattr(ck, "PLUGINS_ROOT", root.resolve())
+    for kwargs in ({}, {"trust": True}, {"expect_sha256": sha256_of(fake)}):
+        with pytest.raises(UserError, match="recorded in the shipped-checkpoint table"):
+            load_checkpoint(fake, **kwargs)
+
+
+def test_run_refuses_an_unverified_checkpoint_and_logs_trust(tmp_path):
+    scenario = Path(__file__).parents[1] / "scenarios" / "plaza_crossing.yaml"
+    own = tmp_path / "own.pt"
+    own.write_bytes(SHIPPED.read_bytes())
+    base = [sys.executable, "-m", "jppd_core.cli", "run", str(scenario), "--planner", "jppd",
+            "--set", f"stack.planner.params.checkpoint={own}", "--set", "stack.guidance.type=none",
+            "--set", "episode.time_limit=0.5", "--set", "stack.planner.params.samples=2",
+            "--set", "stack.planner.params.steps=2"]
+    proc = subprocess.run([*base, "--out", str(tmp_path / "a")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
+    assert f"{own}: no recorded sha256" in proc.stderr and not (tmp_path / "a" / "episodes.jsonl").exists()
+    proc = subprocess.run([*base, "--trust-checkpoint", "--out", str(tmp_path / "b")], capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "loaded unverified on trust_checkpoint" in proc.stderr
+    assert json.loads((tmp_path / "b" / "run.json").read_text())["sessions"] == [{"trust_checkpoint": True}]
+    proc = subprocess.run([*base, "--set", f"stack.planner.params.checkpoint_sha256={sha256_of(own)}",
+                           "--out", str(tmp_path / "c")], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0 and "unverified" not in proc.stderr, proc.stderr

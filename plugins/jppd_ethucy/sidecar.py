@@ -7,12 +7,13 @@ from pathlib import Path
 from typing import Any
 
 from jppd_core.errors import UserError
-from jppd_joint.checkpoint import sha256_of
+from jppd_joint.checkpoint import verify_checkpoint
 
 
 def read_verified(path: str | Path, label: str, expect: dict[str, Any]) -> tuple[dict[str, Any], str]:
     """``path.json``'s content and ``path``'s sha256, after checking that both files exist, the
-    JSON holds ``expect`` (e.g. its format) and records that sha256.
+    JSON holds ``expect`` (e.g. its format) and records that sha256; a shipped checkpoint must
+    also match the table in code (``jppd_joint.checkpoint_manifest``), whatever its JSON says.
 
     Raises:
         UserError: naming the file and the problem (``label`` says whose checkpoint).
@@ -28,7 +29,5 @@ def read_verified(path: str | Path, label: str, expect: dict[str, Any]) -> tuple
         raise UserError(f"{side}: not JSON ({exc})") from None
     if not isinstance(info, dict) or any(info.get(k) != v for k, v in expect.items()):
         raise UserError(f"{side}: expected " + ", ".join(f"{k} {v!r}" for k, v in expect.items()))
-    digest = sha256_of(path)
-    if info.get("sha256") != digest:
-        raise UserError(f"{path}: sha256 {digest} does not match the recorded {info.get('sha256')} ({side.name})")
+    digest = verify_checkpoint(path, sidecar=str(info.get("sha256")))
     return info, digest

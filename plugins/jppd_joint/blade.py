@@ -27,7 +27,7 @@ import torch
 from jppd_core.interfaces import ComponentContext, Predictor
 from jppd_core.types import Forecast, Observation, Tracks
 from jppd_joint.features import Condition
-from jppd_joint.planner import JointPlanner, load_model, prepare_cycle
+from jppd_joint.planner import JointPlanner, load_model, prepare_cycle, trusts_checkpoints
 from jppd_joint.planner_params import BladeParams, DiffusionPredictorParams
 from jppd_joint.safety_cost import StaticGeometry
 from jppd_joint.sampler import GuidanceSettings, JointSampler, SampleSet
@@ -42,8 +42,9 @@ class BladePlanner(JointPlanner):
     def __init__(self, context: ComponentContext, params: Mapping[str, Any] | BladeParams | None = None):
         super().__init__(context, params)
         p = self.params
-        self.predictor_model, self.predictor_meta = load_model(p.predictor_checkpoint, "predictor", context,
-                                                               "planner.params.predictor_checkpoint")
+        self.predictor_model, self.predictor_meta = load_model(
+            p.predictor_checkpoint, "predictor", context, "planner.params.predictor_checkpoint",
+            p.predictor_checkpoint_sha256, trusts_checkpoints(p, context))
         self.predictor = JointSampler(self.predictor_model, p.predictor_steps or p.steps, p.samples, p.method,
                                       GuidanceSettings("none"))
 
@@ -74,7 +75,8 @@ class DiffusionPredictor(Predictor):
         super().__init__(context)
         self.params = DiffusionPredictorParams.model_validate(params or {})
         p = self.params
-        self.model, self.meta = load_model(p.checkpoint, "predictor", context, "predictor.params.checkpoint")
+        self.model, self.meta = load_model(p.checkpoint, "predictor", context, "predictor.params.checkpoint",
+                                           p.checkpoint_sha256, trusts_checkpoints(p, context))
         self.cfg = self.model.cfg
         torch.set_num_threads(p.threads)
         self.sampler = JointSampler(self.model, p.steps, p.samples, p.method, GuidanceSettings("none"))

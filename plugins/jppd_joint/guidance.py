@@ -38,10 +38,12 @@ class DspgGuidance(Guidance):
     def __init__(self, context: ComponentContext, params: Mapping[str, Any] | None = None):
         super().__init__(context)
         from jppd_joint.checkpoint import load_checkpoint
-        from jppd_joint.planner import resolve_checkpoint
+        from jppd_joint.planner import resolve_checkpoint, trusts_checkpoints
 
         self.params = DspgParams.model_validate(params or {})
-        self.model, _ = load_checkpoint(resolve_checkpoint(self.params.checkpoint))
+        self.model, _ = load_checkpoint(resolve_checkpoint(self.params.checkpoint, "guidance.params.checkpoint"),
+                                        expect_sha256=self.params.checkpoint_sha256,
+                                        trust=trusts_checkpoints(self.params, context))
         self.model.double()  # float64 behind the numpy interface (finite differences agree)
         p = self.params
         self.weights = CostWeights(alpha=p.alpha, p_max=p.p_max, delta=p.delta, delta_wall=p.delta_wall)

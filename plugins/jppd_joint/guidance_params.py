@@ -8,6 +8,8 @@ from pydantic import BaseModel, ConfigDict, Field
 class DspgParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     checkpoint: str = "jppd.pt"
+    checkpoint_sha256: str | None = Field(None, pattern=r"^[0-9a-fA-F]{64}$")  # as the planners' (SAFETY.md 7)
+    trust_checkpoint: bool = False
     alpha: float = Field(10.0, gt=0)
     p_max: float = Field(0.5, ge=0, le=1)
     delta: float = Field(0.15, ge=0)

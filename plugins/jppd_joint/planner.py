@@ -65,9 +65,18 @@ def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Pat
                      f"`jppd train configs/train_jppd.yaml` (docs/jppd.md)"])
 
 
-def load_model(name: str, role: str, context: ComponentContext, key: str) -> tuple[JointModel, dict[str, Any]]:
-    """Load a checkpoint and check it fits: its ``role``, the control period and the horizon."""
-    model, meta = load_checkpoint(resolve_checkpoint(name, key))
+def trusts_checkpoints(params: Any, context: ComponentContext) -> bool:
+    """``trust_checkpoint`` in the params, or ``--trust-checkpoint`` (``extras["trust_checkpoint"]``)."""
+    return bool(getattr(params, "trust_checkpoint", False) or context.extras.get("trust_checkpoint", False))
+
+
+def load_model(name: str, role: str, context: ComponentContext, key: str, sha256: str | None = None,
+               trust: bool = False) -> tuple[JointModel, dict[str, Any]]:
+    """Load a verified checkpoint and check it fits: its ``role``, the control period and the horizon.
+
+    ``sha256`` / ``trust``: see ``jppd_joint.checkpoint.verify_checkpoint``.
+    """
+    model, meta = load_checkpoint(resolve_checkpoint(name, key), expect_sha256=sha256, trust=trust)
     cfg = model.cfg
     if cfg.role != role:
         raise UserError([f"{key}: {name} is a {cfg.role!r} model; expected a {role!r} one"])
@@ -111,7 +120,8 @@ class JointPlanner(Planner):
         self.params = self.params_model.model_validate(params or {})
         p = self.params
         expected = "planner" if self.predicts_separately else "joint"
-        self.model, self.meta = load_model(p.checkpoint, expected, context, "planner.params.checkpoint")
+        self.model, self.meta = load_model(p.checkpoint, expected, context, "planner.params.checkpoint",
+                                           p.checkpoint_sha256, trusts_checkpoints(p, context))
         self.cfg = self.model.cfg
         self.k_out = context.horizon_steps  # a shorter horizon is served by truncation
         torch.set_num_threads(p.threads)

@@ -12,6 +12,10 @@ class SamplingParams(BaseModel):
 
     model_config = ConfigDict(extra="forbid", frozen=True)
     checkpoint: str = "jppd.pt"
+    # integrity (SAFETY.md rule 7): a checkpoint that is neither shipped nor has a <file>.sha256 beside
+    # it needs its sha256 here, or trust_checkpoint (reported on stderr; --trust-checkpoint sets it)
+    checkpoint_sha256: str | None = Field(None, pattern=r"^[0-9a-fA-F]{64}$")
+    trust_checkpoint: bool = False
     steps: int = Field(10, ge=1, le=200)
     samples: int = Field(16, ge=1, le=256)
     method: Literal["euler", "midpoint", "heun"] = "euler"
@@ -42,6 +46,7 @@ class BladeParams(JointPlannerParams):
 
     checkpoint: str = "blade_planner.pt"
     predictor_checkpoint: str = "blade_predictor.pt"
+    predictor_checkpoint_sha256: str | None = Field(None, pattern=r"^[0-9a-fA-F]{64}$")
     predictor_steps: int | None = Field(None, ge=1, le=200)
     guidance: Literal["dspg", "fixed_repulsion", "none"] = "fixed_repulsion"
 
