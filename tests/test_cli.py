@@ -12,6 +12,7 @@ import pytest
 
 from jppd_core.cli import main, run_scenario_file
 from jppd_core.errors import ConfigError
+from jppd_core.sim import simulator_fingerprint
 
 ROOT = Path(__file__).resolve().parents[1]
 PLAZA = str(ROOT / "scenarios" / "plaza_crossing.yaml")
@@ -31,6 +32,7 @@ def test_run_twice_gives_identical_episodes(tmp_path: Path) -> None:
     for r in rows:
         assert r["success"] + r["collision"] + r["timeout"] == 1
         assert "latency_ms" not in r and "stages" not in r  # timings live in their own file
+        assert r["simulator"] == simulator_fingerprint()  # the simulator that played it
     timings = [json.loads(line) for line in (a / "timings.jsonl").read_text().splitlines()]
     assert timings[0]["stages"]["planner"]["median_ms"] >= 0
     summary = json.loads((a / "summary.json").read_text())

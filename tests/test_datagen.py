@@ -12,6 +12,7 @@ from jppd_core.cli import main as jppd_main
 from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.registry import default_registry
 from jppd_core.scenario_loading import load_scenario
+from jppd_core.sim import simulator_fingerprint
 from jppd_joint.datagen.expert import PrivilegedExpert
 from jppd_joint.datagen.generate import MIN_SEED, generate, plan_episode, read_manifest
 from jppd_joint.datagen.recording import SCHEMA, load_episode
@@ -97,7 +98,8 @@ def test_generate_resume_and_torn_manifest(tmp_path: Path) -> None:
     for rec in records.values():
         assert rec["episode_seed"] >= MIN_SEED
         assert set(rec) >= {"index", "file", "scenario", "family", "episode_seed", "expert", "holonomic",
-                            "outcome", "steps", "participants", "overrides", "wall_s"}
+                            "outcome", "steps", "participants", "overrides", "wall_s", "simulator"}
+        assert rec["simulator"] == simulator_fingerprint()
         data = load_episode(out / rec["file"])
         assert set(data) == set(SCHEMA)
         t1, n = data["times"].shape[0], data["part_radii"].shape[0]
