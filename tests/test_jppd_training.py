@@ -204,6 +204,44 @@ def test_ddp_with_two_gloo_processes(tmp_path, dataset):
     load_checkpoint(tmp_path / "d.pt")
 
 
+def test_training_refuses_data_from_another_simulator_unless_allowed(tmp_path):
+    from jppd_core.sim import simulator_fingerprint
+
+    data = write_synthetic_dataset(tmp_path / "data", episodes=3)
+    lines = [json.loads(x) for x in (data / "manifest.jsonl").read_text().splitlines()]
+    lines[0]["simulator"] = "0123456789abcdef"  # made on another simulator
+    del lines[1]["simulator"]  # made before the fingerprint existed
+    (data / "manifest.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    with pytest.raises(UserError) as err:
+        train(_cfg(tmp_path, data, steps=2), quiet=True)
+    assert len(err.value.lines) == 1
+    line = err.value.lines[0]
+    assert "2 of 3 episodes" in line and "0123456789abcdef" in line and "none" in line
+    assert simulator_fingerprint() in line and "--allow-stale-data" in line
+    assert not (tmp_path / "model.pt").exists()
+    train(_cfg(tmp_path, data, steps=2, allow_stale_data=True), quiet=True)
+    log = [json.loads(x) for x in (tmp_path / "work" / "log.jsonl").read_text().splitlines()]
+    assert log[0]["stale_data"] == {"episodes": 2, "of": 3, "simulators": ["0123456789abcdef", "none"],
+                                    "current": simulator_fingerprint()}
+
+
+def test_train_cli_flag_allows_stale_data(tmp_path):
+    from jppd_joint.training.cli import main as train_main
+
+    data = write_synthetic_dataset(tmp_path / "data", episodes=3)
+    lines = [json.loads(x) for x in (data / "manifest.jsonl").read_text().splitlines()]
+    for x in lines:
+        x["simulator"] = "feedfeedfeedfeed"
+    (data / "manifest.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    cfg = tmp_path / "train.yaml"
+    cfg.write_text(json.dumps(dict(data=str(data), work_dir=str(tmp_path / "work"), output=str(tmp_path / "m.pt"),
+                                   model=TINY, steps=2, batch=8, warmup=1, val_fraction=0.0, threads=1)))
+    with pytest.raises(UserError, match="3 of 3 episodes"):
+        train_main([str(cfg)])
+    assert train_main([str(cfg), "--allow-stale-data"]) == 0
+    assert (tmp_path / "m.pt").is_file()
+
+
 # ------------------------------------------------ integrity is mandatory (issue 20 item 2)
 SHIPPED = Path(__file__).resolve().parents[1] / "plugins" / "jppd_joint" / "checkpoints" / "jppd.pt"
 

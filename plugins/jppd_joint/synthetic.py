@@ -37,6 +37,9 @@ def synthetic_episode(seed: int, steps: int = 60, participants: int = 4, dt: flo
     }
 
 
+SYNTHETIC = "synthetic"  # the manifest's simulator field: made by no simulator, never stale
+
+
 def write_synthetic_dataset(out: str | Path, episodes: int = 8, seed: int = 1000, **kw) -> Path:
     """Write ``episodes`` synthetic episodes and their manifest into ``out``."""
     out = Path(out)
@@ -47,6 +50,7 @@ def write_synthetic_dataset(out: str | Path, episodes: int = 8, seed: int = 1000
         name = f"episodes/{i:06d}.npz"
         np.savez(out / name, **ep)
         lines.append(json.dumps({"index": i, "file": name, "scenario": "synthetic", "family": "synthetic",
-                                 "episode_seed": seed + i, "expert": "constant_velocity"}))
+                                 "simulator": SYNTHETIC, "episode_seed": seed + i,
+                                 "expert": "constant_velocity"}))
     (out / "manifest.jsonl").write_text("\n".join(lines) + "\n")
     return out

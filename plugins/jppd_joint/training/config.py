@@ -49,6 +49,7 @@ class TrainConfig(BaseModel):
     | val_fraction | 0.02 | episodes held out for the validation loss |
     | checkpoint_every, log_every | 1000, 50 | steps |
     | threads | 0 | torch intra-op threads (0 = torch default) |
+    | allow_stale_data | false | train on episodes made on another simulator (`--allow-stale-data`; logged) |
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -70,6 +71,7 @@ class TrainConfig(BaseModel):
     checkpoint_every: int = Field(1000, ge=1)
     log_every: int = Field(50, ge=1)
     threads: int = Field(0, ge=0)
+    allow_stale_data: bool = False
 
 
 def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:

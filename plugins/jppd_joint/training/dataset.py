@@ -122,6 +122,30 @@ def _episode_files(data_dir: Path) -> list[tuple[Path, bool]]:
     return sorted(set(files))
 
 
+def stale_episodes(data_dir: str | Path) -> tuple[int, int, list[str]]:
+    """(episodes made on another simulator, episodes listed, their fingerprints) of a dataset.
+
+    A manifest line without a ``simulator`` field predates the fingerprint and counts as stale;
+    synthetic episodes (``jppd_joint.synthetic``) come from no simulator and never do.
+    """
+    from jppd_core.sim import simulator_fingerprint
+    from jppd_joint.synthetic import SYNTHETIC
+
+    manifest = Path(data_dir) / "manifest.jsonl"
+    current, stale, total, seen = simulator_fingerprint(), 0, 0, set()
+    for line in (manifest.read_text().splitlines() if manifest.is_file() else []):
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        total += 1
+        fp = str(rec.get("simulator", "none"))
+        if fp not in (current, SYNTHETIC):
+            stale += 1
+            seen.add(fp)
+    return stale, total, sorted(seen)
+
+
 def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limit: int | None = None,
                   quiet: bool = False) -> dict[str, np.ndarray]:
     """Windows of every episode listed in ``data_dir/manifest.jsonl`` (cached in ``data_dir``)."""

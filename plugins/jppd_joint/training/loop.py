@@ -23,7 +23,7 @@ import torch
 from jppd_joint.checkpoint import JointModel, save_checkpoint
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.config import TrainConfig
-from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stall_windows
+from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stale_episodes, stall_windows
 from jppd_joint.training.losses import LossWeights, joint_loss
 
 
@@ -62,6 +62,27 @@ def _save_state(path: Path, model: JointModel, opt: torch.optim.Optimizer, step:
     os.replace(tmp, path)
 
 
+def check_data_simulator(cfg: TrainConfig) -> dict[str, Any] | None:
+    """Refuse a dataset made on another simulator unless ``allow_stale_data``; then a log record.
+
+    Raises:
+        UserError: stale episodes and ``allow_stale_data`` off.
+    """
+    from jppd_core.errors import UserError
+    from jppd_core.sim import simulator_fingerprint
+
+    stale, total, seen = stale_episodes(cfg.data)
+    if not stale:
+        return None
+    what = (f"{cfg.data}/manifest.jsonl: {stale} of {total} episodes were made on simulator "
+            f"{', '.join(seen)}, not this one ({simulator_fingerprint()})")
+    if not cfg.allow_stale_data:
+        raise UserError([f"{what}; regenerate them with `jppd data generate`, or pass --allow-stale-data"])
+    print(f"warning: {what}; training on them (--allow-stale-data)", file=sys.stderr)
+    return {"step": 0, "stale_data": {"episodes": stale, "of": total, "simulators": seen,
+                                      "current": simulator_fingerprint()}}
+
+
 def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) -> Path:
     """Train (or resume) and write ``cfg.output``. ``stop_after``: stop early at that step (tests)."""
     rank, world = _dist()
@@ -70,6 +91,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
         torch.set_num_threads(cfg.threads)
     work = Path(cfg.work_dir)
     work.mkdir(parents=True, exist_ok=True)
+    stale_note = check_data_simulator(cfg)
     windows = build_windows(cfg.data, cfg.model.feature_spec(), cfg.stride, cfg.max_episodes, quiet=quiet or rank > 0)
     train_idx, val_idx = _split(len(windows["ego"]), cfg)
     dropped = 0
@@ -85,7 +107,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank)
     np_rng = np.random.default_rng(cfg.seed * 1000 + rank)
-    log: list[dict[str, Any]] = []
+    log: list[dict[str, Any]] = [stale_note] if stale_note else []
     step = 0
     if resume:
         model.load_state_dict(resume["model"])
@@ -178,6 +200,7 @@ def validation_loss(model: JointModel, windows, val_idx: np.ndarray, sigma: floa
 
 def write_curves(log: list[dict[str, Any]], work: Path) -> None:
     """Loss curves as ``curves.png`` and a rerun recording ``curves.rrd`` (offline)."""
+    log = [r for r in log if "main" in r]  # loss records only (not the stale-data note)
     if not log:
         return
     import matplotlib
