@@ -71,15 +71,18 @@ def cast_rays(
     if len(sg):
         p, e = sg[:, 0], sg[:, 1] - sg[:, 0]  # (S, 2)
         w = p - o  # (S, 2) origin -> segment start
-        denom = d[:, None, 0] * e[None, :, 1] - d[:, None, 1] * e[None, :, 0]  # (B, S) d x e
-        w_x_e = w[:, 0] * e[:, 1] - w[:, 1] * e[:, 0]  # (S,)
-        w_x_d = w[None, :, 0] * d[:, None, 1] - w[None, :, 1] * d[:, None, 0]  # (B, S)
+        # (S, B): beams along the fast axis (the same operations per element as (B, S)).
+        dx, dy = np.ascontiguousarray(d[:, 0]), np.ascontiguousarray(d[:, 1])
+        ex, ey, wx, wy = e[:, 0, None], e[:, 1, None], w[:, 0, None], w[:, 1, None]
+        denom = dx * ey - dy * ex  # d x e
+        w_x_e = wx * ey - wy * ex  # (S, 1)
+        w_x_d = wx * dy - wy * dx
         ok = np.abs(denom) > _PARALLEL_EPS
         safe = np.where(ok, denom, 1.0)
-        t = w_x_e[None, :] / safe
+        t = w_x_e / safe
         u = w_x_d / safe
         t = np.where(ok & (t >= 0.0) & (u >= 0.0) & (u <= 1.0), t, np.inf)
-        best = np.minimum(best, t.min(axis=1))
+        best = np.minimum(best, t.min(axis=0))
 
     return np.where(best <= range_max, best, np.inf)
 
