@@ -27,13 +27,16 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     g.add_argument("--seed-base", type=int, default=MIN_SEED, help=f"episode seed of index 0 (>= {MIN_SEED})")
     g.add_argument("--quiet", action="store_true", help="no progress lines")
-    e = sub.add_parser("expert-eval", help="closed-loop reference row of the privileged expert")
+    e = sub.add_parser("expert-eval", help="closed-loop reference rows of the privileged experts "
+                       "(expert: batched; teacher: real-world rollouts) beside registered planners")
     e.add_argument("--families", default="corridor_bottleneck,blind_corner,plaza_crossing")
     e.add_argument("--planners", default="expert,orca,straight")
     e.add_argument("--episodes", type=int, default=20)
     e.add_argument("--seed-start", type=int, default=MIN_SEED)
     e.add_argument("--workers", type=int, default=2)
     e.add_argument("--out", type=Path, default=None, help="write the rows as JSON here")
+    e.add_argument("--records", type=Path, default=None,
+                   help="append per-episode records (JSONL) here as they finish; a rerun resumes")
     return p
 
 
@@ -53,7 +56,7 @@ def main(argv: list[str]) -> int:
             raise UserError([f"--families: unknown scenario {f!r}; known: {', '.join(FAMILIES)}" for f in unknown]
                             + ([f"--episodes: expected a positive integer, got {args.episodes}"] if args.episodes < 1 else []))
         rows = reference(families, [p for p in args.planners.split(",") if p], args.episodes,
-                         args.seed_start, args.workers)
+                         args.seed_start, args.workers, args.records)
         text = json.dumps(rows, indent=2)
         if args.out is not None:
             args.out.parent.mkdir(parents=True, exist_ok=True)

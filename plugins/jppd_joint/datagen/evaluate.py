@@ -6,19 +6,24 @@ seeds ``seed_start + e`` (>= 1000, never evaluation seeds).
 
 from __future__ import annotations
 
+import json
 import sys
+import time
 from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from jppd_core.errors import UserError
 from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
+from jppd_core.metrics import episode_metrics
 from jppd_core.scenario_loading import load_scenario
+from jppd_core.sim import simulator_fingerprint
 
 from .expert import PrivilegedExpert
 from .rollout_expert import RolloutExpert
-from .generate import FAMILIES, MIN_SEED, SCENARIO_DIR
+from .generate import FAMILIES, MIN_SEED, SCENARIO_DIR, append_jsonl
 
 STACK = ('stack={"tracker": {"type": "ground_truth"}, "predictor": {"type": "constant_velocity"}, '
          '"planner": {"type": "%s"}, "guidance": {"type": "none"}, "safety_filter": {"type": "passthrough"}}')
@@ -38,34 +43,77 @@ def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
     loop = ClosedLoop(sc, stack, compute_twin=False, keep_predictions=False)
     if privileged:
         stack.planner.attach(loop)  # type: ignore[attr-defined]
+    start = time.perf_counter()
     h = loop.run(seed)
-    clear = h.min_clearance_per_cycle
-    return {"family": family, "planner": planner, "seed": seed, "outcome": h.outcome,
-            "time": float(h.duration), "min_clear": float(np.min(clear)) if clear.size else float("inf")}
+    wall = time.perf_counter() - start
+    m = episode_metrics(h, sc.metrics)
+    rec = {"family": family, "planner": planner, "seed": seed, "outcome": h.outcome,
+           "time": round(float(h.duration), 3), "robot_at_fault": m["robot_at_fault"],
+           "near_misses": m["near_misses"], "hard_brakes": m["hard_brakes"],
+           "min_clear": None if m["min_clearance_m"] is None else round(float(m["min_clearance_m"]), 4),
+           "steps": int(h.steps), "wall_s": round(wall, 2), "simulator": simulator_fingerprint()}
+    planner_obj = stack.planner
+    if isinstance(planner_obj, RolloutExpert):
+        rec["deliberations"] = planner_obj.deliberations
+        rec["deliberation_s"] = round(planner_obj.deliberation_s, 3)
+        rec["strategies"] = dict(planner_obj.counts)
+    return rec
+
+
+def _done(path: Path | None) -> dict[tuple[str, str, int], dict[str, Any]]:
+    done: dict[tuple[str, str, int], dict[str, Any]] = {}
+    if path is None or not path.is_file():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            r = json.loads(line)
+            done[(r["family"], r["planner"], int(r["seed"]))] = r
+        except (ValueError, KeyError, TypeError):
+            continue  # a torn last line of an interrupted run: redone
+    return done
 
 
 def reference(families: list[str], planners: list[str], episodes: int, seed_start: int = MIN_SEED,
-              workers: int = 2) -> list[dict[str, Any]]:
-    """Rows {family, planner, episodes, success, collision, timeout, mean_time_s} over tuning seeds."""
+              workers: int = 2, records: Path | None = None) -> list[dict[str, Any]]:
+    """Rows {family, planner, episodes, success, collision, ...} over tuning seeds.
+
+    ``records``: a JSONL file of per-episode records, appended (fsynced) as episodes finish; a
+    rerun skips the episodes already there (resumable).
+    """
     if seed_start < MIN_SEED:
         raise UserError(f"--seed-start: {seed_start} is below {MIN_SEED} (evaluation seeds)")
     jobs = [(f, p, seed_start + e) for f in families for p in planners for e in range(episodes)]
+    done = _done(records)
+    todo = [j for j in jobs if j not in done]
+    results = [done[j] for j in jobs if j in done]
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(_episode, jobs, chunksize=2))
-    rows = []
-    for f in families:
-        for p in planners:
-            rs = [r for r in results if r["family"] == f and r["planner"] == p]
-            n = len(rs)
-            ok = [r for r in rs if r["outcome"] == "success"]
-            rows.append({"family": f, "planner": p, "episodes": n,
-                         "success": sum(r["outcome"] == "success" for r in rs) / n,
-                         "collision": sum(r["outcome"] == "collision" for r in rs) / n,
-                         "timeout": sum(r["outcome"] == "timeout" for r in rs) / n,
-                         "mean_time_s": float(np.mean([r["time"] for r in ok])) if ok else float("nan")})
-            print(f"  {f:20s} {p:8s} success {rows[-1]['success']:.2f} collision {rows[-1]['collision']:.2f} "
-                  f"timeout {rows[-1]['timeout']:.2f} time {rows[-1]['mean_time_s']:.1f} s", file=sys.stderr, flush=True)
-    return rows
+        for rec in pool.map(_episode, todo, chunksize=1):
+            results.append(rec)
+            if records is not None:
+                append_jsonl(records, rec)
+    return [_row(f, p, [r for r in results if r["family"] == f and r["planner"] == p])
+            for f in families for p in planners]
+
+
+def _row(family: str, planner: str, rs: list[dict[str, Any]]) -> dict[str, Any]:
+    n = len(rs)
+    ok = [r for r in rs if r["outcome"] == "success"]
+    row = {"family": family, "planner": planner, "episodes": n,
+           "success": sum(r["outcome"] == "success" for r in rs) / n,
+           "collision": sum(r["outcome"] == "collision" for r in rs) / n,
+           "timeout": sum(r["outcome"] == "timeout" for r in rs) / n,
+           "robot_at_fault": sum(r.get("robot_at_fault") is True for r in rs),
+           "near_misses_per_100": 100.0 * sum(r.get("near_misses") or 0 for r in rs) / n,
+           "hard_brakes_per_100": 100.0 * sum(r.get("hard_brakes") or 0 for r in rs) / n,
+           "mean_time_s": float(np.mean([r["time"] for r in ok])) if ok else float("nan"),
+           "wall_per_sim_s": sum(r.get("wall_s", 0.0) for r in rs) / max(sum(r["time"] for r in rs), 1e-9)}
+    delib = [r for r in rs if r.get("deliberations")]
+    if delib:
+        row["ms_per_deliberation"] = 1e3 * sum(r["deliberation_s"] for r in delib) / sum(r["deliberations"] for r in delib)
+    print(f"  {family:20s} {planner:8s} success {row['success']:.2f} collision {row['collision']:.2f} "
+          f"(at fault {row['robot_at_fault']}) timeout {row['timeout']:.2f} time {row['mean_time_s']:.1f} s",
+          file=sys.stderr, flush=True)
+    return row
 
 
 __all__ = ["reference"]

@@ -162,7 +162,7 @@ def read_manifest(path: Path) -> dict[int, dict[str, Any]]:
     return done
 
 
-def _append(path: Path, record: dict[str, Any]) -> None:
+def append_jsonl(path: Path, record: dict[str, Any]) -> None:
     with open(path, "ab+") as f:
         # A torn last line (no newline) from a crash must not swallow the next record.
         if f.tell() > 0:
@@ -203,7 +203,7 @@ def generate(out: Path, episodes: int, workers: int = 2, seed_base: int = MIN_SE
 
     def report(rec: dict[str, Any]) -> None:
         nonlocal written
-        _append(manifest, rec)
+        append_jsonl(manifest, rec)
         written += 1
         if progress:
             el = time.perf_counter() - started

@@ -26,12 +26,15 @@ summed distance to their current targets (so letting blocked people pass counts)
 breaker: after ``stall_s`` of standing still near people, ``wait`` and ``yield`` give way to
 ``back_off`` and the rollouts look ``stall_horizon`` cycles ahead; if no strategy then moves the
 robot ``min_progress`` closer to the goal, it backs off anyway, ``back_distance`` times the number
-of deadlocks so far (at most ``max_back``), and stands there for ``back_cycles``.
+of deadlocks so far (at most ``max_back``), and stands there until a forward strategy's rollout
+over ``stall_horizon`` gets ``clear_progress`` past the point of the deadlock without a collision
+(at most ``max_hold_s``).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, replace
 from typing import Any, Callable
 
@@ -65,12 +68,15 @@ class RolloutParams:
     close_margin: float = 0.1  # [m] edge to edge
     block_distance: float = 0.9  # [m] ``route`` brakes for a participant this far ahead in its path
     yield_offset: float = 0.5  # [m] sideways step of the yield strategies
-    back_distance: float = 1.5  # [m] retreat of ``back_off`` along the route, per deadlock
-    max_back: float = 4.5  # [m]
-    back_cycles: int = 40  # [cycles] a deadlock's back-off is followed this long
+    back_distance: float = 2.5  # [m] retreat of ``back_off`` along the route, per deadlock (a yielding
+    # cart stands while the robot is within half its yield distance, 2 m for the default 4 m)
+    max_back: float = 5.0  # [m]
+    clear_progress: float = 1.0  # [m] progress past the deadlock's point that ends its back-off
+    max_hold_s: float = 12.0  # [s]
     min_progress: float = 0.3  # [m] route progress a rollout must show to count as a way out
     w_others: float = 0.3  # [-] weight of the participants' distance to their targets
     prefer_cautious: float = 0.05  # [m] ties go to the batched expert (smoother data)
+    switch_margin: float = 0.3  # [m] a new strategy must beat the current one by this much
 
 
 class RouteCostToGo:
@@ -138,7 +144,10 @@ class RolloutExpert(PrivilegedExpert):
         self._left = 0
         self._stalled_s = 0.0
         self._deadlocks = 0
+        self._back_spot: np.ndarray | None = None  # set while backing off from a deadlock
+        self._held_s = 0.0
         self.deliberations = 0
+        self.deliberation_s = 0.0  # [s] wall time spent in rollouts
         self.counts = {s: 0 for s in STRATEGIES}
 
     # ----------------------------------------------------------------------- strategies
@@ -170,14 +179,16 @@ class RolloutExpert(PrivilegedExpert):
         if name == "wait":
             return lambda w: self._drive(w, np.zeros(2))
         if name == "back_off":
-            back = min(self.rollout.max_back, self.rollout.back_distance * max(1, self._deadlocks))
-            return self._go_to(self._route.behind(world.robot_position, back))
-        pos0 = world.robot_position.copy()
-        d0 = self._route.direction(pos0)
-        normal = np.array([-d0[1], d0[0]])
-        spot = max((self._free_spot(pos0, side * normal, world) for side in (1.0, -1.0)),
-                   key=lambda p: float(np.linalg.norm(p - pos0)))
+            return self._go_to(self._back_spot)
+        spot = self._aside(world.robot_position.copy(), world)
         return self._go_to(spot)
+
+    def _aside(self, spot: np.ndarray, world: Any) -> np.ndarray:
+        """``spot`` moved up to ``yield_offset`` to the roomier side of the route (room to pass)."""
+        d = self._route.direction(spot)
+        normal = np.array([-d[1], d[0]])
+        return max((self._free_spot(spot, side * normal, world) for side in (1.0, -1.0)),
+                   key=lambda p: float(np.linalg.norm(p - spot)))
 
     def _go_to(self, spot: np.ndarray) -> Callable[[Any], tuple[np.ndarray, float]]:
         """A controller that drives to ``spot`` (slowing on arrival) and stands there."""
@@ -232,12 +243,12 @@ class RolloutExpert(PrivilegedExpert):
     def _score(self, world: Any, name: str) -> tuple[float, float]:
         """Play strategy ``name`` for ``horizon`` cycles on ``world`` (which it changes).
 
-        Returns (score [m], the robot's route progress [m])."""
+        Returns (score [m], the robot's route distance left at the end [m], no collision)."""
         rp = self.rollout
-        start = self._route(world.robot_position)
         control = self._controller(name, world)
         penalty = 0.0
-        for _ in range(rp.stall_horizon if self._stalled_s >= rp.stall_s else rp.horizon):
+        long = self._stalled_s >= rp.stall_s or self._back_spot is not None
+        for _ in range(rp.stall_horizon if long else rp.horizon):
             v, yaw_rate = control(world)
             facts = world.step(v, yaw_rate)
             clear = facts["min_clearance"]
@@ -250,13 +261,14 @@ class RolloutExpert(PrivilegedExpert):
                 else:
                     toward_speed = float(np.linalg.norm(moving))
                 penalty += rp.w_collision + (rp.w_fault if toward_speed > rp.fault_speed else 0.0)
-                break
+                left = self._route(world.robot_position)
+                return penalty + left + rp.w_others * self._others_to_go(world), left, False
             if clear.size:
                 penalty += rp.w_close * float(np.min(clear) < rp.close_margin)
             if float(np.linalg.norm(world.robot_position - self._goal)) <= self._goal_tolerance:
-                return penalty - 1.0, start  # reached: better than any position short of it
+                return penalty - 1.0, 0.0, True  # reached: better than any position short of it
         left = self._route(world.robot_position)
-        return penalty + left + rp.w_others * self._others_to_go(world), start - left
+        return penalty + left + rp.w_others * self._others_to_go(world), left, True
 
     @staticmethod
     def _others_to_go(world: Any) -> float:
@@ -273,21 +285,48 @@ class RolloutExpert(PrivilegedExpert):
 
     def deliberate(self, world: Any) -> str:
         """Try every allowed strategy from the current state; returns the best one's name."""
-        stalled = self._stalled_s >= self.rollout.stall_s
-        names = [s for s in STRATEGIES if (s not in WAITING or not stalled) and (s != "back_off" or stalled)]
+        rp = self.rollout
+        t0 = time.perf_counter()
+        try:
+            return self._deliberate(world)
+        finally:
+            self.deliberation_s += time.perf_counter() - t0
+
+    def _deliberate(self, world: Any) -> str:
+        rp = self.rollout
+        stalled = self._stalled_s >= rp.stall_s
+        if self._back_spot is not None:
+            names = ["cautious", "assertive", "route"]
+        else:
+            names = [s for s in STRATEGIES if (s not in WAITING or not stalled) and s != "back_off"]
         snap = world.snapshot()
-        scores, progress = {}, {}
+        scores, left, safe = {}, {}, {}
         try:
             for name in names:
-                scores[name], progress[name] = self._score(world, name)
+                scores[name], left[name], safe[name] = self._score(world, name)
                 world.restore(snap)
         finally:
             world.restore(snap)
-        scores["cautious"] = scores.get("cautious", math.inf) - self.rollout.prefer_cautious
+        if not stalled:  # a stalled robot takes whatever moves it; else prefer steadiness
+            scores["cautious"] = scores.get("cautious", math.inf) - rp.prefer_cautious
+            if self._strategy in scores:  # hysteresis: a steady strategy gives a steady command
+                scores[self._strategy] -= rp.switch_margin
         self.deliberations += 1
         best = min(scores, key=scores.get)
-        if stalled and max(progress.values()) < self.rollout.min_progress:
+        if self._back_spot is not None:  # hold the back-off spot until a way forward shows
+            # past the point of the deadlock, not merely back to it
+            way = [n for n in names if safe[n] and left[n] <= self._deadlock_left - rp.clear_progress]
+            if way or self._held_s >= rp.max_hold_s:
+                self._back_spot = None
+                return min(way, key=scores.get) if way else best
+            return "back_off"
+        here = self._route(world.robot_position)
+        if stalled and here - min(left.values()) < rp.min_progress:
             self._deadlocks += 1  # no way forward: make room, farther each time
+            back = min(rp.max_back, rp.back_distance * self._deadlocks)
+            self._back_spot = self._aside(self._route.behind(world.robot_position, back), world)
+            self._held_s = 0.0
+            self._deadlock_left = here
             return "back_off"
         return best
 
@@ -313,14 +352,14 @@ class RolloutExpert(PrivilegedExpert):
         speed = float(np.linalg.norm(world.robot_velocity))
         near = self._in_conflict(world)
         self._stalled_s = self._stalled_s + dt if (speed < self.rollout.stall_speed and near) else 0.0
+        self._held_s = self._held_s + dt if self._back_spot is not None else 0.0
         if self._left <= 0:
-            if near:
+            if near or self._back_spot is not None:
                 self._strategy = self.deliberate(world)
             else:
                 self._strategy = "cautious"
             self._control = self._controller(self._strategy, world)
-            deadlock = self._strategy == "back_off" and self._stalled_s >= self.rollout.stall_s
-            self._left = self.rollout.back_cycles if deadlock else self.rollout.commit_cycles
+            self._left = self.rollout.commit_cycles
             self.counts[self._strategy] += 1
         self._left -= 1
         v_world, yaw_rate = self._control(world)
