@@ -188,7 +188,7 @@ class _Obstacles:
             q = p[lo : lo + _CHUNK]
             sub = ok[lo : lo + _CHUNK]
             if len(self.segments):
-                d = _point_segment_distance(q[:, None, :], self.segments[None, :, 0], self.segments[None, :, 1])
+                d = point_segment_distance(q[:, None, :], self.segments[None, :, 0], self.segments[None, :, 1])
                 sub &= np.all(d >= self.r - _TOL, axis=1)
             if len(self.discs):
                 d = np.linalg.norm(q[:, None, :] - self.discs[None, :, :2], axis=2)
@@ -207,12 +207,12 @@ class _Obstacles:
         """
         ok = np.ones(len(a), bool)
         if len(self.segments):
-            d = _segment_segment_distance(
+            d = segment_distance(
                 a[:, None, :], b[:, None, :], self.segments[None, :, 0], self.segments[None, :, 1]
             )
             ok &= np.all(d >= self.r - _TOL, axis=1)
         if len(self.discs):
-            d = _point_segment_distance(self.discs[None, :, :2], a[:, None, :], b[:, None, :])
+            d = point_segment_distance(self.discs[None, :, :2], a[:, None, :], b[:, None, :])
             ok &= np.all(d >= self.discs[None, :, 2] + self.r - _TOL, axis=1)
         return ok
 
@@ -256,8 +256,8 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
-def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from points ``p`` to segments ``a``-``b`` (broadcast over leading axes)."""
+def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[m] Distance from points ``p`` (..., 2) to segments ``a``-``b`` (broadcast over leading axes)."""
     ab = b - a
     den = np.sum(ab * ab, axis=-1)
     t = np.sum((p - a) * ab, axis=-1) / np.where(den > 0, den, 1.0)
@@ -265,11 +265,11 @@ def _point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.n
     return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
 
 
-def _segment_segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """Distance between segments a-b and c-d (broadcast); 0 where they cross."""
+def segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """[m] Distance between segments a-b and c-d (..., 2 each, broadcast); 0 where they cross."""
     dist = np.minimum(
-        np.minimum(_point_segment_distance(a, c, d), _point_segment_distance(b, c, d)),
-        np.minimum(_point_segment_distance(c, a, b), _point_segment_distance(d, a, b)),
+        np.minimum(point_segment_distance(a, c, d), point_segment_distance(b, c, d)),
+        np.minimum(point_segment_distance(c, a, b), point_segment_distance(d, a, b)),
     )
     d1 = _cross(b - a, c - a)
     d2 = _cross(b - a, d - a)

@@ -41,7 +41,7 @@ from typing import Any, Callable
 import numpy as np
 
 from jppd_core.adapters import trajectory_to_command
-from jppd_core.shortest_path import shortest_path
+from jppd_core.shortest_path import point_segment_distance, segment_distance, shortest_path
 from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Tracks
 
 from .expert import ExpertParams, PrivilegedExpert, static_clearance
@@ -99,9 +99,12 @@ class RouteCostToGo:
         return float(d.min())
 
     def _visible(self, a: np.ndarray, b: np.ndarray) -> bool:
-        n = max(2, int(np.linalg.norm(b - a) / 0.1))
-        pts = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        return bool(np.all(static_clearance(pts, self.static_map.edges, self.static_map.discs) > 0.02))
+        """The segment a-b crosses no wall or polygon edge and keeps 2 cm from them and the discs."""
+        sm = self.static_map
+        edges, discs = np.asarray(sm.edges), np.asarray(sm.discs).reshape(-1, 3)
+        if len(edges) and float(np.min(segment_distance(a, b, edges[:, 0], edges[:, 1]))) <= 0.02:
+            return False
+        return not (len(discs) and np.any(point_segment_distance(discs[:, :2], a, b) <= discs[:, 2] + 0.02))
 
     def behind(self, p: np.ndarray, distance: float) -> np.ndarray:
         """The route point ``distance`` back toward the start from ``p``'s closest route point."""
@@ -330,6 +333,14 @@ class RolloutExpert(PrivilegedExpert):
             return "back_off"
         return best
 
+    def _plan_route(self, world: Any) -> None:
+        """The episode's goal and static shortest path (once, at the first cycle)."""
+        sc = world.scenario
+        self._goal = world.route.goal.copy()
+        self._goal_tolerance = float(sc.episode.goal_tolerance)
+        self._route = RouteCostToGo(world.static_map, world.robot_position, self._goal,
+                                    self.context.robot.radius + 0.05, (0.0, 0.0, *sc.world.size))
+
     def _in_conflict(self, world: Any) -> bool:
         act = world.active & ~world.left
         if not np.any(act):
@@ -344,11 +355,7 @@ class RolloutExpert(PrivilegedExpert):
             return super()._plan(observation, tracks, forecast)
         dt = self.context.control_period
         if self._route is None:
-            sc = world.scenario
-            self._goal = world.route.goal.copy()
-            self._goal_tolerance = float(sc.episode.goal_tolerance)
-            self._route = RouteCostToGo(world.static_map, world.robot_position, self._goal,
-                                        self.context.robot.radius + 0.05, (0.0, 0.0, *sc.world.size))
+            self._plan_route(world)
         speed = float(np.linalg.norm(world.robot_velocity))
         near = self._in_conflict(world)
         self._stalled_s = self._stalled_s + dt if (speed < self.rollout.stall_speed and near) else 0.0

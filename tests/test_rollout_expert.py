@@ -1,0 +1,95 @@
+"""The rollout teacher: rollouts leave the world untouched, the route measure, the deadlock breaker."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
+from jppd_core.registry import default_registry
+from jppd_core.scenario_loading import load_scenario
+from jppd_core.shortest_path import shortest_path_length
+from jppd_core.types import StaticMap
+from jppd_joint.datagen.evaluate import STACK
+from jppd_joint.datagen.rollout_expert import STRATEGIES, RolloutExpert, RouteCostToGo
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _loop(name: str, overrides: list[str] | None = None) -> tuple[ClosedLoop, RolloutExpert]:
+    sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml", [STACK % "orca", *(overrides or [])])
+    stack = build_stack(sc, default_registry())
+    teacher = RolloutExpert(component_context(sc))
+    stack = Stack(stack.tracker, stack.predictor, teacher, stack.guidance, stack.safety_filter, "teacher",
+                  stack.tracker_name, stack.faults)
+    loop = ClosedLoop(sc, stack, compute_twin=False, keep_predictions=False)
+    teacher.attach(loop)
+    return loop, teacher
+
+
+def test_deliberation_restores_the_world_exactly():
+    loop, teacher = _loop("corridor_bottleneck")
+    from jppd_core.sim.world import World
+
+    world = World(loop.scenario, 1002)
+    world.reset()
+    for _ in range(40):
+        world.step(np.array([0.6, 0.0]), 0.0)
+    teacher.attach(type("L", (), {"world": world})())
+    teacher._plan_route(world)
+    before = (world.time, world.robot_position.copy(), world.participant_positions().copy(),
+              world.participant_velocities().copy())
+    name = teacher.deliberate(world)
+    assert name in STRATEGIES and teacher.deliberations == 1
+    after = (world.time, world.robot_position, world.participant_positions(), world.participant_velocities())
+    assert before[0] == after[0]
+    for a, b in zip(before[1:], after[1:]):
+        np.testing.assert_array_equal(a, b)
+    # the next steps are those of a world that was never rolled out
+    twin = World(loop.scenario, 1002)
+    twin.reset()
+    for _ in range(40):
+        twin.step(np.array([0.6, 0.0]), 0.0)
+    for _ in range(5):
+        world.step(np.array([0.3, 0.1]), 0.0)
+        twin.step(np.array([0.3, 0.1]), 0.0)
+    np.testing.assert_array_equal(world.participant_positions(), twin.participant_positions())
+
+
+def test_route_cost_to_go_goes_around_a_wall_and_backs_along_the_route():
+    # a wall from (5, -3) to (5, 1) between start (0, 0) and goal (10, 0): the route passes (5, 1)
+    sm = StaticMap(segments=np.array([[[5.0, -3.0], [5.0, 1.0]]]), discs=np.zeros((0, 3)), polygons=())
+    start, goal = np.array([0.0, 0.0]), np.array([10.0, 0.0])
+    route = RouteCostToGo(sm, start, goal, 0.2, (-1.0, -4.0, 11.0, 4.0))
+    exact = shortest_path_length(sm, start, goal, 0.2, (-1.0, -4.0, 11.0, 4.0))
+    assert exact > 10.2  # around the wall's end (the straight line is 10)
+    assert route(start) == pytest.approx(exact, rel=2e-3)  # may cut a corner of the grown obstacle
+    assert route(goal) == pytest.approx(0.0, abs=1e-9)
+    assert route(np.array([4.0, -2.0])) > 7.0  # below the wall's end: back up and around it
+    # 1 m back along the route from 1 m past the start is the start
+    ahead = start + (route.vertices[1] - start) / np.linalg.norm(route.vertices[1] - start)
+    np.testing.assert_allclose(route.behind(ahead, 1.0), start, atol=1e-9)
+    np.testing.assert_allclose(route.behind(ahead, 5.0), start, atol=1e-9)  # never past the start
+
+
+def test_a_stalled_robot_with_no_way_forward_backs_off():
+    loop, teacher = _loop("corridor_bottleneck")
+    from jppd_core.sim.world import World
+
+    world = World(loop.scenario, 1000)
+    world.reset()
+    teacher.attach(type("L", (), {"world": world})())
+    teacher._plan_route(world)
+    # nothing can move the robot forward: every rollout ends where it starts
+    teacher._score = lambda w, name: (5.0, teacher._route(w.robot_position), True)  # type: ignore[method-assign]
+    teacher._stalled_s = teacher.rollout.stall_s
+    here = teacher._route(world.robot_position)
+    assert teacher.deliberate(world) == "back_off" and teacher._deadlocks == 1
+    assert teacher._route(teacher._back_spot) > here  # farther from the goal: room made
+    # held until a rollout gets past the point of the deadlock
+    teacher._stalled_s = 0.0
+    assert teacher.deliberate(world) == "back_off"
+    teacher._score = lambda w, name: (1.0, here - 2.0, name == "route")  # type: ignore[method-assign]
+    assert teacher.deliberate(world) == "route" and teacher._back_spot is None
