@@ -14,6 +14,9 @@ Strategies (each a closed-loop controller of the robot, re-evaluated every cycle
 * ``assertive``: the batched expert with people assumed to yield (small social weight and margin);
 * ``route``: drive along the static shortest path at full speed, braking only for someone in the
   robot's way within ``block_distance``;
+* ``pass``: drive along the route in the lateral lane (within ``pass_width``) that keeps the most
+  room to the people ahead, slower while that room is under ``pass_room`` (a walker standing in
+  a corridor is passed, not waited for);
 * ``wait``: stand still;
 * ``yield``: step up to ``yield_offset`` to the roomier side of the route, then stand;
 * ``back_off`` (only after a stall): retreat along the route, then stand, so that people blocked
@@ -46,7 +49,7 @@ from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Track
 
 from .expert import ExpertParams, PrivilegedExpert, static_clearance
 
-STRATEGIES = ("cautious", "assertive", "route", "wait", "yield", "back_off")
+STRATEGIES = ("cautious", "assertive", "route", "pass", "wait", "yield", "back_off")
 WAITING = ("wait", "yield")  # left out once the robot has stood too long near people
 
 
@@ -68,6 +71,8 @@ class RolloutParams:
     close_margin: float = 0.1  # [m] edge to edge
     block_distance: float = 0.9  # [m] ``route`` brakes for a participant this far ahead in its path
     yield_offset: float = 0.5  # [m] sideways step of the yield strategies
+    pass_width: float = 0.8  # [m] lateral lanes of ``pass``: up to this far either side
+    pass_room: float = 0.3  # [m] edge-to-edge room under which ``pass`` slows to half speed
     back_distance: float = 2.5  # [m] retreat of ``back_off`` along the route, per deadlock (a yielding
     # cart stands while the robot is within half its yield distance, 2 m for the default 4 m)
     max_back: float = 5.0  # [m]
@@ -179,6 +184,8 @@ class RolloutExpert(PrivilegedExpert):
                     speed = 0.0
                 return self._drive(w, direction * speed)
             return route
+        if name == "pass":
+            return self._pass
         if name == "wait":
             return lambda w: self._drive(w, np.zeros(2))
         if name == "back_off":
@@ -203,6 +210,34 @@ class RolloutExpert(PrivilegedExpert):
             speed = min(max_speed, 2.0 * dist)
             return self._drive(w, to / max(dist, 1e-9) * speed if dist > 0.03 else np.zeros(2))
         return go_to
+
+    def _pass(self, world: Any) -> tuple[np.ndarray, float]:
+        """Route direction plus a steer toward the lateral lane with the most room ahead."""
+        rp, lim = self.rollout, self.context.robot
+        pos = world.robot_position
+        d = self._route.direction(pos)
+        n = np.array([-d[1], d[0]])
+        lanes = np.linspace(-rp.pass_width, rp.pass_width, 17)
+        probe = pos + 0.6 * d + lanes[:, None] * n  # (L, 2) a little ahead in each lane
+        sm = world.static_map
+        free = static_clearance(probe, sm.edges, sm.discs) > lim.radius + 0.08
+        act = world.active & ~world.left
+        rel = world.participant_positions()[act] - pos
+        ahead, lat = rel @ d, rel @ n
+        near = (ahead > -0.3) & (ahead < 2.5)
+        reach = world.specs.radii[act][near] + lim.radius
+        if np.any(near):
+            room = np.min(np.abs(lat[near][None] - lanes[:, None]) - reach[None], axis=1)  # (L,)
+        else:
+            room = np.full(len(lanes), np.inf)
+        score = np.where(free, np.minimum(room, 1.0) - 0.1 * np.abs(lanes), -np.inf)
+        if not np.any(np.isfinite(score)):
+            return self._drive(world, np.zeros(2))
+        best = int(np.argmax(score))
+        speed = self._capped_speed(pos, lim.max_speed * (0.5 if room[best] < rp.pass_room else 1.0))
+        v = speed * d + 1.5 * lanes[best] * n
+        v = v * min(1.0, lim.max_speed / max(float(np.linalg.norm(v)), 1e-9))
+        return self._drive(world, v)
 
     def _free_spot(self, pos: np.ndarray, lateral: np.ndarray, world: Any) -> np.ndarray:
         """The farthest point up to ``yield_offset`` sideways that keeps static clearance."""
@@ -299,7 +334,7 @@ class RolloutExpert(PrivilegedExpert):
         rp = self.rollout
         stalled = self._stalled_s >= rp.stall_s
         if self._back_spot is not None:
-            names = ["cautious", "assertive", "route"]
+            names = ["cautious", "assertive", "route", "pass"]
         else:
             names = [s for s in STRATEGIES if (s not in WAITING or not stalled) and s != "back_off"]
         snap = world.snapshot()
