@@ -31,6 +31,7 @@ OUTCOMES = ("success", "collision", "timeout")
 # Keys of the per-episode dict, in output order (docs/metrics.md documents each).
 METRIC_KEYS: tuple[str, ...] = (
     "success", "collision", "timeout", "robot_at_fault",
+    "collision_with", "collision_toward_speed", "at_fault_speed",
     "time_to_goal_s", "path_efficiency",
     "min_clearance_m", "min_static_clearance_m", "near_misses",
     "blockage_s", "induced_deviation_m", "induced_deviation_count",
@@ -72,6 +73,10 @@ def episode_metrics(h: EpisodeHistory, thresholds: Metrics | None = None) -> dic
         "collision": collision,
         "timeout": h.outcome == "timeout",
         "robot_at_fault": _robot_at_fault(h, th) if collision else None,
+        # what robot_at_fault was decided on: toward_speed > at_fault_speed (checkable from the record)
+        "collision_with": (h.collision_with or None) if collision else None,
+        "collision_toward_speed": _toward_speed(h) if collision else None,
+        "at_fault_speed": float(th.at_fault_speed),
         "time_to_goal_s": _time_to_goal(h) if success else None,
         "path_efficiency": _path_efficiency(h, travelled) if success else None,
         "min_clearance_m": _finite_min(clear),
@@ -141,6 +146,18 @@ def _robot_at_fault(h: EpisodeHistory, th: Metrics) -> bool | None:
     """The loop's verdict; if it recorded none, an estimate from the last cycle (participants only)."""
     if h.robot_at_fault is not None:
         return bool(h.robot_at_fault)
+    speed = _toward_speed(h)
+    return None if speed is None else bool(speed > th.at_fault_speed)
+
+
+def _toward_speed(h: EpisodeHistory) -> float | None:
+    """[m/s] the executed velocity's component toward what the robot touched.
+
+    The loop's ``collision_toward_speed`` when it recorded one; else, for a participant, the last
+    cycle's executed planar velocity projected on the direction to it at the final state.
+    """
+    if h.collision_toward_speed is not None:
+        return float(h.collision_toward_speed)
     who = h.collision_with or ""
     if not who.startswith("participant:") or h.steps == 0:
         return None
@@ -155,7 +172,7 @@ def _robot_at_fault(h: EpisodeHistory, th: Metrics) -> bool | None:
     v = np.asarray(h.executed_commands[-1, :2], dtype=np.float64)
     if dist <= 0 or not np.all(np.isfinite(v)):
         return None
-    return bool(float(v @ offset) / dist > th.at_fault_speed)
+    return float(v @ offset) / dist
 
 
 def _time_to_goal(h: EpisodeHistory) -> float:
