@@ -6,6 +6,8 @@ Usage:
     python benchmarks/paper_tables.py latency --root /tmp/jppd_runs/paper [--cycles 200]
     python benchmarks/paper_tables.py write --root /tmp/jppd_runs/paper --out docs/results/paper_tables.md
         [--latency ROOT/latency.json] [--prediction ROOT/prediction.json] [--no-resummarize]
+    python benchmarks/paper_tables.py pack --root /tmp/jppd_runs/paper --records docs/results/records/paper
+    python benchmarks/paper_tables.py write --records docs/results/records/paper --out docs/results/paper_tables.md
     python benchmarks/prediction_eval.py --json ROOT/prediction.json      # the prediction table's input
 
 ``run`` calls ``jppd bench`` once per run directory (``ROOT/shared``: shared-space table and the
@@ -24,6 +26,13 @@ outputs into ``ROOT/latency.json`` (the ``--latency`` input of ``write``).
 --summarize-only``, safe while a run is still appending), then writes the tables, the generated
 "What the measurements say" section and two figures next to ``--out``. Missing inputs are written
 as "not measured yet"; partial runs are labelled partial with their episode counts.
+
+``pack`` does the re-summarising and packs each run directory into a committed record folder
+(``jppd_core/records.py``: gzip episode records, timings summarised per method and family, plan,
+provenance), copying latency.json, prediction.json and PROVENANCE.md beside them. ``write
+--records`` then rebuilds the same tables from those committed files alone (nothing under
+``--root`` is read; the summaries are rebuilt in process), with each table's record and provenance
+named under its heading: the committed markdown is what ``write --records`` gives, byte for byte.
 """
 
 from __future__ import annotations
@@ -208,15 +217,53 @@ def family_latency(run_dir: Path) -> dict[str, dict[str, float | None]]:
     return out
 
 
-class Run:
-    """One run directory's summary, timings and how much of it exists."""
+def display(p: Path | str) -> str:
+    """A path as the markdown shows it: relative to the repository when inside it (the text must not
+    depend on where the clone is), else as given."""
+    q = Path(p)
+    try:
+        return str(q.resolve().relative_to(ROOT))
+    except ValueError:
+        return str(p)
 
-    def __init__(self, name: str, root: Path, protocol: str):
+
+class Run:
+    """One run's summary, timings and how much of it exists: from a run directory ``ROOT/name``, or
+    from a committed record folder (``jppd_core.records``) when ``record`` is given."""
+
+    def __init__(self, name: str, root: Path, protocol: str, record: Path | None = None):
         self.name, self.dir, self.protocol = name, root / name, protocol
-        self.summary = _read(self.dir / "summary.json")
-        self.timings = _read(self.dir / "timings_summary.json") or {}
-        self.fam_latency = family_latency(self.dir)
         self._records: list[dict[str, Any]] | None = None
+        self.record = None
+        if record is not None:
+            self._from_record(Path(record))
+        else:
+            self.summary = _read(self.dir / "summary.json")
+            self.timings = _read(self.dir / "timings_summary.json") or {}
+            self.fam_latency = family_latency(self.dir)
+        self._set_size()
+
+    def _from_record(self, folder: Path) -> None:
+        """The summary ``write`` would make with ``jppd bench --summarize-only`` (this run's methods,
+        against blade_separate), built in process from the record's episodes."""
+        from jppd_core import records
+        from jppd_core.bench_report import build_summary
+
+        self.dir = folder
+        self.summary, self.timings, self.fam_latency = None, {}, {}
+        if not records.is_record(folder):
+            return
+        self.record = records.load(folder)
+        plan = self.record.plan.with_methods(methods_of(self.name, self.protocol), REFERENCE)
+        self.summary = build_summary(plan, records.select(plan, self.record.episodes)[0], plan.n_boot)
+        self.timings = self.record.timings.get("per_method") or {}
+        for fam, per in (self.record.timings.get("per_family") or {}).items():
+            for m, t in per.items():
+                self.fam_latency.setdefault(fam, {})[m] = ((t.get("stages") or {}).get("planner") or {}).get("median_ms")
+        self._records = self.record.episodes
+
+    def _set_size(self) -> None:
+        name, protocol = self.name, self.protocol
         seeds, episodes = (5, 200) if protocol == "full" else RUNS[name]["committed"]
         if self.summary:
             seeds, episodes = len(self.summary["seeds"]), self.summary["episodes_per_seed"]
@@ -241,6 +288,13 @@ class Run:
         f = self.family(label)
         e = (f or {}).get("methods", {}).get(m)
         return e if e and e.get("n_episodes") else None
+
+    def source_line(self) -> list[str]:
+        """Where the numbers come from (record folders only): the record and its provenance."""
+        if self.record is None:
+            return []
+        return [f"Records: `{display(self.dir)}` ({len(self.record.episodes)} episode records; "
+                f"{self.record.provenance_line()}).", ""]
 
     def paired(self, label: str, a: str, b: str) -> dict[str, Any] | None:
         """Paired comparison of methods a and b (a minus b) over family ``label``, from episodes.jsonl."""
@@ -452,9 +506,13 @@ def findings(shared: Run, agg: Run, lat: dict[str, Any] | None) -> list[str]:
 
 # ------------------------------------------------------------------------------------ tables
 def _header(run: Run, commands: dict[str, str]) -> list[str]:
-    return [f"Protocol: {run.protocol_line()}.", "",
-            (f"Regenerate: `{commands['paper_run_' + run.name]}` (runs `{commands['run_' + run.name]}`; rerun to "
-            f"resume), then `{commands['write']}` (runs `{commands['summ_' + run.name]}`)."), ""]
+    regen = f"Regenerate: `{commands['paper_run_' + run.name]}` (runs `{commands['run_' + run.name]}`; rerun to resume), "
+    if "pack" in commands:  # from committed records
+        regen += (f"then `{commands['pack']}` (runs `{commands['summ_' + run.name]}` and packs the run), "
+                  f"then `{commands['write']}`.")
+    else:
+        regen += f"then `{commands['write']}` (runs `{commands['summ_' + run.name]}`)."
+    return [f"Protocol: {run.protocol_line()}.", ""] + run.source_line() + [regen, ""]
 
 
 def shared_table(run: Run, commands: dict[str, str]) -> list[str]:
@@ -719,19 +777,26 @@ def latency_figure(lat: dict[str, Any] | None, path: Path) -> Path | None:
 
 
 # ------------------------------------------------------------------------------------ write
-def provenance(root: Path) -> list[str]:
+def provenance(root: Path, committed: bool = False) -> list[str]:
     """``ROOT/PROVENANCE.md`` under its own heading: how long runs' records came to be (code
     versions, verified carry-overs), written by whoever resumed them; nothing without the file."""
     path = root / "PROVENANCE.md"
     if not path.exists():
         return []
-    return ["## Provenance of the runs", "", f"(From `{path}`.)", "", path.read_text().strip(), ""]
+    return ["## Provenance of the runs", "", f"(From `{display(path) if committed else path}`.)", "",
+            path.read_text().strip(), ""]
 
 
 def build_markdown(root: Path, out: Path, protocol: str, lat_path: str | None, pred_path: str | None,
-                   commands: dict[str, str], figures: bool = True) -> str:
-    """The whole markdown file (and the figures next to ``out`` when ``figures``)."""
-    shared, agg = Run("shared", root, protocol), Run("aggregate", root, protocol)
+                   commands: dict[str, str], figures: bool = True, records: dict[str, Path] | None = None) -> str:
+    """The whole markdown file (and the figures next to ``out`` when ``figures``).
+
+    Args:
+        records: run name -> committed record folder (``write --records``): the runs are read from
+            these instead of ``root``; ``root`` is then the records root (its PROVENANCE.md is used).
+    """
+    shared, agg = (Run(r, root, protocol, records[r]) if records is not None else Run(r, root, protocol)
+                   for r in ("shared", "aggregate"))
     lat = _read(Path(lat_path)) if lat_path else None
     pred = _read(Path(pred_path)) if pred_path else None
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -739,40 +804,54 @@ def build_markdown(root: Path, out: Path, protocol: str, lat_path: str | None, p
     lat_png = out.parent / "paper_latency_breakdown.png"
     made_rates = rates_figure(agg, rates_png) if figures else None
     made_lat = latency_figure(lat, lat_png) if figures else None
+    source = (f"the committed records under `{display(root)}` (`jppd_core/records.py`)" if records is not None
+              else f"the run directories under `{root}`")
     lines = ["# The paper's tables, measured on our runs (issue 6)", "",
-             ("Generated by `benchmarks/paper_tables.py write`; every number below comes from the run directories "
-             f"under `{root}` and is regenerated by the commands given with each table. Paired comparisons are "
+             (f"Generated by `benchmarks/paper_tables.py write`; every number below comes from {source} "
+             "and is regenerated by the commands given with each table. Paired comparisons are "
              "against `blade_separate` (method minus blade_separate)."), "",
              "## What the measurements say", "",
              "(Generated from the paired results; no sentence here is written by hand.)", ""]
     lines += [f"- {s}" for s in findings(shared, agg, lat)] + [""]
-    lines += provenance(root)
+    lines += provenance(root, records is not None)
     lines += shared_table(shared, commands) + aggregate_table(agg, commands) + ablation_table(agg, commands)
     lines += ["## Success and collision against obstacle count", ""]
     lines += ([f"![success and collision vs obstacles]({made_rates.name})", "",
-               f"From `{agg.dir / 'summary.json'}` ({agg.protocol_line()})."] if made_rates
+               f"From `{display(agg.dir) if agg.record else agg.dir / 'summary.json'}` ({agg.protocol_line()})."]
+              if made_rates
               else ["Not measured yet (the aggregate run has no episodes)."]) + [""]
-    lines += prediction_table(pred, pred_path)
+    lines += prediction_table(pred, display(pred_path) if records is not None and pred_path else pred_path)
     lines += latency_section(lat, made_lat.name if made_lat else None)
-    lines += ["## Commands", "", "```"] + [commands[k] for k in ("paper_run_shared", "paper_run_aggregate", "run_shared",
-                                                                "run_aggregate", "latency", "write")] + ["```", ""]
+    keys = ("paper_run_shared", "paper_run_aggregate", "run_shared", "run_aggregate", "latency", "pack", "write")
+    lines += ["## Commands", "", "```"] + [commands[k] for k in keys if k in commands] + ["```", ""]
     return "\n".join(lines)
 
 
-def make_commands(root: Path, protocol: str, out: str, lat: str | None, pred: str | None) -> dict[str, str]:
+def make_commands(root: Path, protocol: str, out: str, lat: str | None, pred: str | None,
+                  records: str | None = None, record_args: str = "") -> dict[str, str]:
+    """The commands printed with the tables; with ``records`` (the records root) ``write`` reads the
+    committed records and ``pack`` is how a run directory becomes one."""
     c = {}
     for run in RUNS:
         c["run_" + run] = show(["jppd"] + bench_args(run, root, protocol))
         c["summ_" + run] = show(["jppd"] + bench_args(run, root, protocol, summarize=True))
     c["latency"] = f"python benchmarks/paper_tables.py latency --root {root}"
-    w = f"python benchmarks/paper_tables.py write --root {root} --out {out} --protocol {protocol}"
-    c["write"] = w + (f" --latency {lat}" if lat else "") + (f" --prediction {pred}" if pred else "")
+    if records is not None:
+        c["write"] = f"python benchmarks/paper_tables.py write --records {records}{record_args} --out {out}"
+        c["pack"] = f"python benchmarks/paper_tables.py pack --root {root} --records {records}"
+    else:
+        w = f"python benchmarks/paper_tables.py write --root {root} --out {out} --protocol {protocol}"
+        c["write"] = w + (f" --latency {lat}" if lat else "") + (f" --prediction {pred}" if pred else "")
     for run in RUNS:
         c["paper_run_" + run] = f"python benchmarks/paper_tables.py run --root {root} --tables {run} --protocol {protocol}"
     return c
 
 
 def cmd_write(args: argparse.Namespace) -> int:
+    if args.records is not None:
+        return write_from_records(args)
+    if args.root is None:
+        raise SystemExit("write: expected --root RUN_ROOT (run directories) or --records DIR (committed records)")
     root, out = Path(args.root), Path(args.out)
     protocol = args.protocol
     if protocol is None:  # what the runs were made with
@@ -792,6 +871,73 @@ def cmd_write(args: argparse.Namespace) -> int:
     return 0
 
 
+META = "paper_tables.json"  # in a records root: the run root and protocol the records were packed from
+
+
+def records_markdown(records: Path, out: Path, overrides: dict[str, Path] | None = None,
+                     figures: bool = True) -> str:
+    """The markdown ``write --records RECORDS --out OUT`` writes: every number from the record folders
+    ``RECORDS/shared`` and ``RECORDS/aggregate`` (or ``overrides``) and ``RECORDS/latency.json`` /
+    ``prediction.json`` / ``PROVENANCE.md``; nothing outside ``RECORDS`` is read."""
+    from jppd_core import records as rec
+
+    meta = _read(records / META) or {}
+    folders = {run: Path((overrides or {}).get(run, records / run)) for run in RUNS}
+    protocol = meta.get("protocol")
+    if protocol is None:
+        plans = [rec.load(f).plan for f in folders.values() if rec.is_record(f)]
+        protocol = "full" if any(pl.protocol == "full" for pl in plans) else "committed"
+    lat, pred = (display(records / n) if (records / n).exists() else None for n in ("latency.json", "prediction.json"))
+    extra = "".join(f" --record {r}={display(f)}" for r, f in sorted((overrides or {}).items()))
+    commands = make_commands(Path(meta.get("root", "/tmp/jppd_runs/paper")), protocol, display(out), lat, pred,
+                             records=display(records), record_args=extra)
+    return build_markdown(records, out, protocol, lat and str(records / "latency.json"),
+                          pred and str(records / "prediction.json"), commands, figures=figures, records=folders)
+
+
+def write_from_records(args: argparse.Namespace) -> int:
+    overrides = {}
+    for item in args.record or []:
+        run, _, path = item.partition("=")
+        if run not in RUNS or not path:
+            raise SystemExit(f"--record: found {item!r}; expected RUN=FOLDER with RUN one of {', '.join(RUNS)}")
+        overrides[run] = Path(path)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(records_markdown(Path(args.records), out, overrides, figures=not args.no_figures) + "\n")
+    print(f"wrote {out}")
+    return 0
+
+
+def cmd_pack(args: argparse.Namespace) -> int:
+    """Re-summarise each run directory of ``--root`` against blade_separate, pack it into
+    ``--records/RUN`` and copy latency.json, prediction.json and PROVENANCE.md beside them."""
+    from jppd_core import records as rec
+
+    root, dest = Path(args.root), Path(args.records)
+    protocol = args.protocol
+    if protocol is None:
+        s = _read(root / "shared" / "summary.json") or _read(root / "aggregate" / "summary.json") or {}
+        protocol = "full" if s.get("protocol") == "full" else "committed"
+    packed = 0
+    for run in RUNS:
+        if not (root / run / "episodes.jsonl").exists():
+            continue
+        if not args.no_resummarize:
+            resummarize(run, root, protocol)
+        folder = rec.pack(root / run, dest, run, show(["jppd"] + bench_args(run, root, protocol)), args.commit)
+        print(f"packed {root / run} into {folder}/")
+        packed += 1
+    for name in ("latency.json", "prediction.json", "PROVENANCE.md"):
+        if (root / name).exists():
+            dest.mkdir(parents=True, exist_ok=True)
+            (dest / name).write_bytes((root / name).read_bytes())
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / META).write_text(json.dumps({"root": str(root), "protocol": protocol}, indent=2, sort_keys=True) + "\n")
+    print(f"{packed} run(s) packed; rebuild the tables: python benchmarks/paper_tables.py write --records {dest}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -807,8 +953,19 @@ def main(argv: list[str] | None = None) -> int:
     la.add_argument("--root", required=True)
     la.add_argument("--cycles", type=int, default=200)
     la.set_defaults(func=cmd_latency)
+    pk = sub.add_parser("pack", help="pack the run directories of ROOT into committed records")
+    pk.add_argument("--root", required=True)
+    pk.add_argument("--records", required=True, help="records folder, e.g. docs/results/records/paper")
+    pk.add_argument("--protocol", choices=("committed", "full"))
+    pk.add_argument("--commit", help="the commit the runs were made on (default: HEAD of their scenarios' tree)")
+    pk.add_argument("--no-resummarize", action="store_true", help="pack the summaries as they are")
+    pk.set_defaults(func=cmd_pack)
     w = sub.add_parser("write", help="write the markdown tables and figures")
-    w.add_argument("--root", required=True)
+    src = w.add_mutually_exclusive_group(required=True)
+    src.add_argument("--root", help="run directories ROOT/shared, ROOT/aggregate")
+    src.add_argument("--records", help="committed records (paper_tables.py pack): RECORDS/shared, RECORDS/aggregate")
+    w.add_argument("--record", action="append", metavar="RUN=FOLDER", help="with --records: another record folder "
+                   "for RUN (shared or aggregate)")
     w.add_argument("--out", default="docs/results/paper_tables.md")
     w.add_argument("--protocol", choices=("committed", "full"))
     w.add_argument("--latency", help="merged latency JSON (paper_tables.py latency; default ROOT/latency.json)")
@@ -817,7 +974,13 @@ def main(argv: list[str] | None = None) -> int:
     w.add_argument("--no-figures", action="store_true")
     w.set_defaults(func=cmd_write)
     args = ap.parse_args(argv)
-    return args.func(args)
+    from jppd_core.errors import UserError
+
+    try:
+        return args.func(args)
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

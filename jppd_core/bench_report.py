@@ -328,3 +328,43 @@ def terminal_table(summary: dict[str, Any]) -> str:
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
     fmt = "  ".join("{:<" + str(w) + "}" for w in widths)
     return "\n".join([fmt.format(*head)] + [fmt.format(*r) for r in rows])
+
+
+# --------------------------------------------------------------------------------- committed records
+def report_from_records(source: Any, n_boot: int | None = None) -> dict[str, Any]:
+    """The report of a packed run (``jppd_core.records``), from its committed files alone.
+
+    Args:
+        source: a record folder, or a ``records.Records`` already loaded.
+        n_boot: bootstrap resamples (default: what the run's report used).
+    Returns:
+        ``{"summary": summary.json's content, "timings": timings_summary.json's, "markdown": summary.md's
+        text}``: for a folder packed by ``records.pack`` the markdown equals its ``summary.md``.
+    """
+    from jppd_core import records as rec
+
+    r = source if isinstance(source, rec.Records) else rec.load(Path(source))
+    episodes, _ = rec.select(r.plan, r.episodes)
+    summary = build_summary(r.plan, episodes, r.plan.n_boot if n_boot is None else n_boot)
+    timings = r.timings.get("per_method") or {}
+    return {"summary": summary, "timings": timings, "markdown": format_markdown(summary, timings) + "\n"}
+
+
+def write_report_from_records(folder: Path, out: Path, figures: bool = False) -> dict[str, Any]:
+    """Write summary.json, timings_summary.json and summary.md (and with ``figures`` the bench's
+    figures) of the record folder ``folder`` into ``out``; returns what ``report_from_records`` does."""
+    from jppd_core.bench import _atomic_write
+
+    rep = report_from_records(folder)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic_write(out / "summary.json", json.dumps(rep["summary"], indent=2, sort_keys=True) + "\n")
+    _atomic_write(out / "timings_summary.json", json.dumps(rep["timings"], indent=2, sort_keys=True) + "\n")
+    _atomic_write(out / "summary.md", rep["markdown"])
+    if figures:
+        from jppd_core import bench_figures
+        from jppd_core import records as rec
+
+        r = rec.load(Path(folder))
+        bench_figures.write_figures(out, rep["summary"], rep["timings"], rec.select(r.plan, r.episodes)[0])
+    return rep
