@@ -17,7 +17,6 @@ Strategies (each a closed-loop controller of the robot, re-evaluated every cycle
 * ``pass``: drive along the route in the lateral lane (within ``pass_width``) that keeps the most
   room to the people ahead, slower while that room is under ``pass_room`` (a walker standing in
   a corridor is passed, not waited for);
-* ``wait``: stand still;
 * ``yield``: step up to ``yield_offset`` to the roomier side of the route, then stand;
 * ``back_off`` (only after a stall): retreat along the route, then stand, so that people blocked
   by the robot (a cart that yields to it, the walkers behind the cart) can pass.
@@ -26,7 +25,7 @@ Score of a rollout [m]: the route distance left to the goal at its end, plus ``w
 collides (``w_fault`` more when the robot was moving toward what it touched), plus ``w_close``
 per cycle closer than ``close_margin`` to a participant, plus ``w_others`` x the participants'
 summed distance to their current targets (so letting blocked people pass counts). A deadlock
-breaker: after ``stall_s`` of standing still near people, ``wait`` and ``yield`` give way to
+breaker: after ``stall_s`` of standing still near people, ``yield`` gives way to
 ``back_off`` and the rollouts look ``stall_horizon`` cycles ahead; if no strategy then moves the
 robot ``min_progress`` closer to the goal, it backs off anyway, ``back_distance`` times the number
 of deadlocks so far (at most ``max_back``), and stands there until a forward strategy's rollout
@@ -49,8 +48,8 @@ from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Track
 
 from .expert import ExpertParams, PrivilegedExpert, static_clearance
 
-STRATEGIES = ("cautious", "assertive", "route", "pass", "wait", "yield", "back_off")
-WAITING = ("wait", "yield")  # left out once the robot has stood too long near people
+STRATEGIES = ("cautious", "assertive", "route", "pass", "yield", "back_off")
+WAITING = ("yield",)  # left out once the robot has stood too long near people
 
 
 
@@ -58,7 +57,7 @@ WAITING = ("wait", "yield")  # left out once the robot has stood too long near p
 class RolloutParams:
     """When to deliberate, how far to look, and how to score (lengths [m], times [s])."""
 
-    horizon: int = 30  # [cycles] rollout length (3 s at 0.1 s)
+    horizon: int = 40  # [cycles] rollout length (4 s at 0.1 s): long enough to see a jam in a gap
     stall_horizon: int = 50  # [cycles] after a stall: long enough to see a back-off pay off
     commit_cycles: int = 10  # [cycles] the chosen strategy is followed this long before the next look
     conflict_range: float = 1.5  # [m] a participant this close (edge to edge) triggers deliberation
@@ -186,8 +185,6 @@ class RolloutExpert(PrivilegedExpert):
             return route
         if name == "pass":
             return self._pass
-        if name == "wait":
-            return lambda w: self._drive(w, np.zeros(2))
         if name == "back_off":
             return self._go_to(self._back_spot)
         spot = self._aside(world.robot_position.copy(), world)
