@@ -6,13 +6,16 @@ Usage:
     python benchmarks/records.py report RECORD_DIR --out DIR [--figures]
     python benchmarks/records.py check [--root docs/results/records] [--update]
     python benchmarks/records.py list [--root docs/results/records]
+    python benchmarks/records.py fingerprint COMMIT
 
 ``pack`` writes ``ROOT/NAME/`` (episodes.jsonl.gz, timings.json, plan.json, run.json, summary.md,
 provenance.json; format in ``jppd_core/records.py`` and docs/bench.md) and refuses a run whose
 summary.md its records do not rebuild. ``report`` writes summary.json, timings_summary.json and
 summary.md from a record folder alone. ``check`` rebuilds every record's summary.md and compares it
-byte for byte with the committed one (exit 1 on a difference). ``list`` prints one provenance line
-per record.
+byte for byte with the committed one (exit 1 on a difference; ``--update`` rewrites it after a
+deliberate change to the report's format). ``list`` prints one provenance line per record.
+``fingerprint`` prints the simulator fingerprint of a commit's ``jppd_core/sim`` (for tables made
+before records carried it).
 """
 
 from __future__ import annotations
@@ -72,6 +75,13 @@ def cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fingerprint(args: argparse.Namespace) -> int:
+    from jppd_core import records
+
+    print(records.fingerprint_at(args.commit, ROOT))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     from jppd_core.errors import UserError
 
@@ -96,6 +106,9 @@ def main(argv: list[str] | None = None) -> int:
             c.add_argument("--update", action="store_true", help="rewrite a summary.md that differs (after a "
                            "deliberate change to the report's format; commit it with that change)")
         c.set_defaults(func=func)
+    fp = sub.add_parser("fingerprint", help="the simulator fingerprint of a commit's jppd_core/sim")
+    fp.add_argument("commit")
+    fp.set_defaults(func=cmd_fingerprint)
     args = ap.parse_args(argv)
     try:
         return args.func(args)

@@ -262,6 +262,31 @@ def _parse(folder: Path, files: dict[str, bytes]) -> Records:
                    js("provenance.json"))
 
 
+def fingerprint_at(commit: str, repo: Path | None = None) -> str:
+    """What ``jppd_core.sim.simulator_fingerprint()`` is for the ``jppd_core/sim/*.py`` of ``commit``
+    (the same hash over that commit's files): names the simulator of a table made before records
+    carried the fingerprint.
+
+    Raises:
+        UserError: ``commit`` is not a commit of ``repo`` (default: this package's tree).
+    """
+    import hashlib
+
+    repo = repo or Path(__file__).resolve().parent
+    listing = _git(repo, "ls-tree", "--name-only", commit, "jppd_core/sim/")
+    if listing is None:
+        raise UserError(f"{commit}: not a commit of the git tree at {repo}; expected a commit id")
+    h = hashlib.sha256()
+    for name in sorted(n for n in listing.split() if n.endswith(".py")):  # sorted by path = by file name
+        data = subprocess.run(["git", "-C", str(repo), "show", f"{commit}:{name}"], capture_output=True,
+                              check=True).stdout
+        h.update(Path(name).name.encode())
+        h.update(b"\0")
+        h.update(data)
+        h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
 def find(root: Path) -> list[Path]:
     """Every record folder under ``root`` (sorted)."""
     root = Path(root)

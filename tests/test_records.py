@@ -135,3 +135,15 @@ def test_paper_tables_pack_then_write_from_records(smoke_run, tmp_path):
     assert from_rec.summary == bench_report.build_summary(plan, records.select(plan, from_rec._records)[0], plan.n_boot)
     assert from_rec.fam_latency["plaza_crossing"]["orca"] == from_dir.fam_latency["plaza_crossing"]["orca"]
     assert from_rec.timings == from_dir.timings
+
+
+def test_fingerprint_of_a_commit_is_the_simulators_own():
+    from jppd_core.sim import simulator_fingerprint
+
+    head = records._git(ROOT, "rev-parse", "HEAD")
+    dirty = records._git(ROOT, "status", "--porcelain", "--", "jppd_core/sim")
+    if head is None or dirty is None or dirty:
+        pytest.skip("needs a git checkout whose jppd_core/sim is as committed")
+    assert records.fingerprint_at(head, ROOT) == simulator_fingerprint()
+    with pytest.raises(UserError):
+        records.fingerprint_at("not-a-commit", ROOT)
