@@ -4,7 +4,8 @@ Every table in ``docs/results`` is rebuilt from such records (issue 18 item 3). 
 folder under one root (``docs/results/records/NAME/``):
 
 - ``episodes.jsonl.gz``: the run's ``episodes.jsonl``, byte for byte, gzip level 9 with mtime 0 and
-  no file name in the header (the same input gives the same bytes).
+  no file name in the header (the same input gives the same bytes with the same zlib; what is
+  compared is the decompressed content).
 - ``timings.json``: the wall-clock figures summarised, never per cycle: ``per_method`` is exactly the
   bench's ``timings_summary.json`` (median/p95 per stage over all cycles, seconds per episode),
   ``per_family`` the same per family label (``bench_report.build_timings`` of that family's rows).
@@ -285,6 +286,26 @@ def fingerprint_at(commit: str, repo: Path | None = None) -> str:
         h.update(data)
         h.update(b"\0")
     return h.hexdigest()[:16]
+
+
+def read_episodes(folder: Path) -> list[dict[str, Any]]:
+    """The episode records of a record folder (``episodes.jsonl.gz``) or of a ``jppd bench`` folder
+    (``episodes.jsonl``; a torn last line of a running campaign is skipped), in file order: for
+    scripts that take either (e.g. an old-vs-new comparison made from committed records)."""
+    folder = Path(folder)
+    if is_record(folder):
+        return load(folder).episodes
+    path = folder / "episodes.jsonl"
+    if not path.is_file():
+        raise UserError(f"{folder}: found neither episodes.jsonl.gz and plan.json (a record folder) nor "
+                        f"episodes.jsonl (a jppd bench folder)")
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except ValueError:
+            continue
+    return rows
 
 
 def find(root: Path) -> list[Path]:

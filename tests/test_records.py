@@ -147,3 +147,11 @@ def test_fingerprint_of_a_commit_is_the_simulators_own():
     assert records.fingerprint_at(head, ROOT) == simulator_fingerprint()
     with pytest.raises(UserError):
         records.fingerprint_at("not-a-commit", ROOT)
+
+
+def test_read_episodes_takes_a_record_or_a_run_folder(smoke_run, tmp_path):
+    packed = records.pack(smoke_run, tmp_path, "smoke", "cmd", commit="x")
+    assert records.read_episodes(packed) == records.read_episodes(smoke_run)
+    assert len(records.read_episodes(SMOKE_RECORD)) == 4
+    with pytest.raises(UserError):
+        records.read_episodes(tmp_path / "nothing")
