@@ -471,6 +471,11 @@ def main_bench(args: Any) -> int:
         print(f"ran {stats['ran']} episode(s); {stats['done_before']} were already done", file=sys.stderr)
     report = bench_report.write_report(plan, n_boot=args.n_boot, figures=not args.no_figures)
     print(report["text"])
+    from jppd_core.summary import format_flags, summarize
+
+    rows = read_jsonl(out / "episodes.jsonl")
+    for line in format_flags(summarize(rows)):  # per method and family in summary.json too
+        print(line)
     print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json, summary.md, "
           f"timings_summary.json{', figures' if not args.no_figures else ''})", file=sys.stderr)
     return 0

@@ -92,6 +92,14 @@ class EpisodeHistory:
     # robot_at_fault is this above metrics.at_fault_speed
     collision_toward_speed: float | None = None
     fallbacks: dict[str, int] = field(default_factory=dict)  # kind -> count
+    # participants a stage saw but left out (a planner's or filter's fixed slots full), from its
+    # per-cycle ``diagnostics["dropped_agents"]``: stage -> sum over cycles (participant-cycles)
+    # and stage -> most in one cycle; only stages that report the count appear
+    dropped_agents: dict[str, int] = field(default_factory=dict)
+    dropped_agents_max: dict[str, int] = field(default_factory=dict)
+    # cycles whose nominal command was not the planner's own plan (it failed, gave non-finite
+    # output, or declared its fallback); equal to ``steps`` when it never planned
+    planner_fallback_cycles: int = 0
     events: list[dict[str, Any]] = field(default_factory=list)  # {t, kind, detail}
     predictions: list[PredictionRecord] = field(default_factory=list)
     # wall-clock seconds per stage per cycle; timings are kept apart from deterministic results

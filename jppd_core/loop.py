@@ -213,6 +213,18 @@ class ClosedLoop:
         lat: dict[str, list[float]] = {s: [] for s in STAGES}
         predictions: list[PredictionRecord] = []
         outcome, collision_time, collision_with, toward_speed = "timeout", None, None, None
+        dropped: dict[str, int] = {}
+        dropped_max: dict[str, int] = {}
+        planner_fallback_cycles = 0
+
+        def count_dropped(stage: str, diagnostics: dict[str, Any] | None) -> None:
+            """A stage's ``diagnostics["dropped_agents"]``: participants it left out this cycle."""
+            value = (diagnostics or {}).get("dropped_agents")
+            if value is None or isinstance(value, bool):
+                return
+            n = max(int(value), 0)
+            dropped[stage] = dropped.get(stage, 0) + n
+            dropped_max[stage] = max(dropped_max.get(stage, 0), n)
         previous_yaw: float | None = None
 
         def count(kind: str, t: float, detail: str = "") -> None:
@@ -256,6 +268,9 @@ class ClosedLoop:
             lat["guidance"].append(self.stack.guidance.last_latency_s)
             plan, holdable = self._plan(obs, tracks, forecast, count)
             lat["planner"].append(self.stack.planner.last_latency_s)
+            if plan is None or plan.diagnostics.get("fallback"):
+                planner_fallback_cycles += 1
+            count_dropped("planner", plan.diagnostics if plan is not None else None)
             if plan is not None:
                 nominal = plan.command
                 v_world = obs.frame.vectors_to_world(np.array([[nominal.vx, nominal.vy]]))[0]
@@ -269,6 +284,7 @@ class ClosedLoop:
                 nominal = Command.stop()
             result = self._filter(obs, tracks, nominal, plan, count)
             lat["filter"].append(self.stack.safety_filter.last_latency_s)
+            count_dropped("safety_filter", result.diagnostics)
             command = result.command
             # Watchdogs: stale or missing perception, or a pose that odometry contradicts, brakes
             # (SAFETY.md rule 5); each counted on its own, several may fire in one cycle.
@@ -375,6 +391,8 @@ class ClosedLoop:
             outcome=outcome, collision_time=collision_time, collision_with=collision_with,
             robot_at_fault=None if toward_speed is None else toward_speed > sc.metrics.at_fault_speed,
             collision_toward_speed=toward_speed, fallbacks=fallbacks, events=events + self.faults.occurrences,
+            dropped_agents=dict(sorted(dropped.items())), dropped_agents_max=dict(sorted(dropped_max.items())),
+            planner_fallback_cycles=planner_fallback_cycles,
             predictions=predictions,
             latencies={k: np.array(v) for k, v in lat.items()},
             filtered_commands=np.array(rec["filtered"], dtype=float).reshape(steps, 3),

@@ -38,6 +38,7 @@ METRIC_KEYS: tuple[str, ...] = (
     "hard_brakes",
     "filter_interventions", "filter_infeasible", "filter_brakes",
     "fallbacks", "fallbacks_total",
+    "dropped_agents", "dropped_agents_max", "planner_fallback_cycles",
     "steps", "duration_s", "travelled_m",
     "pred_min_ade_m", "pred_min_fde_m", "pred_mean_ade_m", "pred_mean_fde_m",
     *TRACKING_KEYS,  # tracker against ground truth (jppd_core/tracking_metrics.py); None for ground_truth
@@ -92,6 +93,9 @@ def episode_metrics(h: EpisodeHistory, thresholds: Metrics | None = None) -> dic
     fallbacks = {str(k): int(v) for k, v in sorted(h.fallbacks.items())}
     out["fallbacks"] = fallbacks
     out["fallbacks_total"] = int(sum(fallbacks.values()))
+    out["dropped_agents"] = {str(k): int(v) for k, v in sorted(h.dropped_agents.items())}
+    out["dropped_agents_max"] = {str(k): int(v) for k, v in sorted(h.dropped_agents_max.items())}
+    out["planner_fallback_cycles"] = int(h.planner_fallback_cycles)
     out["steps"] = int(steps)
     out["duration_s"] = float(h.duration) if len(h.times) else 0.0
     out["travelled_m"] = travelled

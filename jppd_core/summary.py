@@ -27,6 +27,9 @@ TOTAL_KEYS: tuple[str, ...] = (
     "fallbacks_total", "induced_deviation_count", "steps", "tracker_id_switches",
 )
 PER_100_KEYS: tuple[str, ...] = ("near_misses", "hard_brakes")
+# identity fields of a flagged episode, as far as the record has them (jppd bench adds method/family)
+FLAG_ID_KEYS: tuple[str, ...] = ("method", "family", "seed", "episode", "episode_seed")
+MAX_FLAGGED_LISTED = 20
 
 
 def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -41,7 +44,8 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         ``<k>_mean``, ``<k>_std`` (sample, ddof = 1; None below 2 values) and ``<k>_n``;
         ``<k>_total`` for counts (``fallbacks_total`` keeps its name), ``near_misses_per_100``
         and ``hard_brakes_per_100``;
-        ``p5_min_clearance_m`` and ``p5_min_clearance_n``; ``fallbacks`` (kind -> total).
+        ``p5_min_clearance_m`` and ``p5_min_clearance_n``; ``fallbacks`` (kind -> total); the
+        flags of ``_flags`` (episodes with dropped participants or a planner that never planned).
         Rates and means are None when there is nothing to average.
     """
     n = len(episodes)
@@ -69,7 +73,58 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         for kind, count in (e.get("fallbacks") or {}).items():
             fallbacks[str(kind)] = fallbacks.get(str(kind), 0) + int(count)
     out["fallbacks"] = dict(sorted(fallbacks.items()))
+    out.update(_flags(episodes))
     return out
+
+
+def episode_flags(e: dict[str, Any]) -> list[str]:
+    """Why an episode's result is not what it seems (empty when it is): participants a stage left
+    out (``dropped_agents``), or a planner that never planned (fell back every cycle: a broken
+    planner otherwise ends as a plain timeout)."""
+    why = [f"{stage} dropped {int(n)} participant-cycle(s) (up to {int((e.get('dropped_agents_max') or {}).get(stage, 0))} "
+           f"at once)" for stage, n in sorted((e.get("dropped_agents") or {}).items()) if int(n or 0) > 0]
+    steps, fell = int(e.get("steps") or 0), int(e.get("planner_fallback_cycles") or 0)
+    if steps > 0 and fell >= steps:
+        why.append(f"the planner fell back on every one of its {steps} cycles")
+    return why
+
+
+def _flags(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """``dropped_agents_episodes``, ``dropped_agents_by_stage`` (stage -> participant-cycles),
+    ``planner_always_fell_back_episodes``, ``flagged_count`` and ``flagged_episodes`` (the first
+    ``MAX_FLAGGED_LISTED``: identity and why)."""
+    by_stage: dict[str, int] = {}
+    dropped = always = 0
+    flagged: list[dict[str, Any]] = []
+    for e in episodes:
+        stages = {str(k): int(v or 0) for k, v in (e.get("dropped_agents") or {}).items()}
+        for k, v in stages.items():
+            by_stage[k] = by_stage.get(k, 0) + v
+        dropped += any(v > 0 for v in stages.values())
+        why = episode_flags(e)
+        always += any(w.startswith("the planner fell back") for w in why)
+        if why:
+            flagged.append({**{k: e[k] for k in FLAG_ID_KEYS if k in e}, "why": why})
+    return {"dropped_agents_episodes": dropped, "dropped_agents_by_stage": dict(sorted(by_stage.items())),
+            "planner_always_fell_back_episodes": always, "flagged_count": len(flagged),
+            "flagged_episodes": flagged[:MAX_FLAGGED_LISTED]}
+
+
+def format_flags(summary: dict[str, Any], indent: str = "") -> list[str]:
+    """Warning lines for ``summarize``'s flagged episodes (none when nothing is flagged)."""
+    count = int(summary.get("flagged_count") or 0)
+    if not count:
+        return []
+    lines = [f"{indent}warning: {count} of {summary.get('n_episodes', 0)} episode(s) flagged "
+             f"({summary.get('dropped_agents_episodes', 0)} with dropped participants, "
+             f"{summary.get('planner_always_fell_back_episodes', 0)} where the planner fell back every cycle):"]
+    for f in summary.get("flagged_episodes") or []:
+        ident = " ".join(f"{k} {f[k]}" for k in FLAG_ID_KEYS if k in f)
+        lines.append(f"{indent}  {ident}: {'; '.join(f['why'])}")
+    if count > len(summary.get("flagged_episodes") or []):
+        lines.append(f"{indent}  ... and {count - len(summary['flagged_episodes'])} more (episodes.jsonl: "
+                     f"dropped_agents, planner_fallback_cycles)")
+    return lines
 
 
 def format_summary_table(summary: dict[str, Any]) -> str:
@@ -100,9 +155,12 @@ def format_summary_table(summary: dict[str, Any]) -> str:
     fallbacks = summary.get("fallbacks") or {}
     if fallbacks:
         rows.append(("fallbacks by kind", ", ".join(f"{k}: {v}" for k, v in fallbacks.items())))
+    rows.append(("episodes with dropped participants", str(summary.get("dropped_agents_episodes", 0))))
+    rows.append(("episodes the planner fell back every cycle", str(summary.get("planner_always_fell_back_episodes", 0))))
     width = max(len(label) for label, _ in rows)
     lines = [f"{'metric'.ljust(width)}  value", f"{'-' * width}  {'-' * 5}"]
     lines += [f"{label.ljust(width)}  {value}" for label, value in rows]
+    lines += format_flags(summary)
     return "\n".join(lines)
 
 

@@ -107,6 +107,7 @@ class CbfQpFilter(SafetyFilter):
                                       self.slot_weights)
         self.counters: dict[str, int] = dict.fromkeys(COUNTERS, 0)
         self.last_qp: FilterQp | None = None
+        self.last_dropped = 0  # participants in range this cycle left without a barrier row (slots full)
         self.previous_scan: tuple[np.ndarray, float] | None = None  # unexplained returns (world) and stamp
 
     @classmethod
@@ -118,12 +119,14 @@ class CbfQpFilter(SafetyFilter):
         self.soft_stage.reset()
         self.counters = dict.fromkeys(COUNTERS, 0)
         self.last_qp = None
+        self.last_dropped = 0
         self.previous_scan = None
 
     # ------------------------------------------------------------------------------ cycle
     def _filter(self, request: FilterInput) -> FilterResult:
         stamp = request.observation.stamp
         self.counters["cycles"] += 1
+        self.last_dropped = 0
         try:
             faults = self.context.extras.get("faults")
             if faults is not None and faults.force_failure("safety_filter", stamp):
@@ -305,6 +308,9 @@ class CbfQpFilter(SafetyFilter):
             return None, ()
         people = bar.select_participants(ref, tracks.positions, tracks.velocities, tracks.radii, tracks.ids, r_ref,
                                          p.participant_range, p.max_participants, accel, cov)
+        if n > people.count:  # the slots may be full: count who was in range but got no row
+            gaps = bar.row_norms(tracks.positions - ref[None]) - tracks.radii - r_ref
+            self.last_dropped = max(int(np.count_nonzero(gaps <= p.participant_range)) - people.count, 0)
         closest = bar.closest_points_on_segments(ref, segments)  # (S, 2) for the walls' rows and the scan's test
         static = bar.select_static(ref, segments, discs, r_ref, p.segment_range, p.max_static, closest)
         scan = request.observation.scan
@@ -394,7 +400,8 @@ class CbfQpFilter(SafetyFilter):
                                                     "correction_norm": correction, "active_constraints": 0,
                                                     "active_barriers": [], "slack": 0.0, "slacks": {},
                                                     "barrier_rows": barrier_rows, "iterations": 0,
-                                                    "polished": False, "counters": dict(self.counters)})
+                                                    "polished": False, "counters": dict(self.counters),
+                                                    "dropped_agents": self.last_dropped})
 
     def _diagnostics(self, qp: FilterQp, labels: tuple[str, ...], u: np.ndarray, result: Any, status: str,
                      iterations: int, polished: bool, correction: float) -> dict[str, Any]:
@@ -403,4 +410,4 @@ class CbfQpFilter(SafetyFilter):
         return {"correction_norm": correction, "active_constraints": int(result.hard_active + len(active)),
                 "active_barriers": active, "slack": float(np.max(result.barrier_violation, initial=0.0)),
                 "slacks": slacks, "solver_status": status, "barrier_rows": qp.barriers, "iterations": iterations,
-                "polished": polished, "counters": dict(self.counters)}
+                "polished": polished, "counters": dict(self.counters), "dropped_agents": self.last_dropped}

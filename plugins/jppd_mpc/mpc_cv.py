@@ -186,7 +186,8 @@ class MpcCvPlanner(MpcPlannerBase):
             "seg_need": static.rho + limits.radius + p.static_margin,
             "seg_mask": static.mask,
         }
-        return values, {"participants": int(slots.mask.sum()), "static_features": int(static.mask.sum())}
+        return values, {"participants": int(slots.mask.sum()), "static_features": int(static.mask.sum()),
+                        "dropped_agents": slots.dropped}
 
     def _full_guess(self, w0: np.ndarray, values: dict[str, np.ndarray]) -> np.ndarray:
         return w0

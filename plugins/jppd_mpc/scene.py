@@ -36,6 +36,7 @@ class ParticipantSlots:
     positions: np.ndarray  # (n, 2) [m] current positions
     velocities: np.ndarray  # (n, 2) [m/s] current velocities
     track_rows: np.ndarray  # (n,) int, row in ``tracks`` (-1 for unused)
+    dropped: int = 0  # participants within sensing range left without a slot (the slots were full)
 
 
 def forecast_for(tracks: Tracks, forecast: Forecast | None, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -77,12 +78,14 @@ def participant_slots(tracks: Tracks, forecast: Forecast | None, steps: int, dt:
     pos = np.full((slots, 2), FAR)
     vel = np.zeros((slots, 2))
     rows = np.full(slots, -1, dtype=np.int64)
-    if tracks.count == 0 or slots == 0:
+    if tracks.count == 0:
         return ParticipantSlots(centres, radii, mask, pos, vel, rows)
-    futures, weights = forecast_for(tracks, forecast, steps, dt)
     gap = np.linalg.norm(tracks.positions, axis=1) - tracks.radii - robot_radius
     order = [int(i) for i in np.argsort(gap, kind="stable") if gap[i] <= sensing_range
              and np.all(np.isfinite(tracks.positions[i])) and np.all(np.isfinite(tracks.velocities[i]))]
+    if slots == 0:
+        return ParticipantSlots(centres, radii, mask, pos, vel, rows, len(order))
+    futures, weights = forecast_for(tracks, forecast, steps, dt)
     modes = np.argsort(-weights, kind="stable")[: max(1, samples)]
     s = 0
     for i in order:
@@ -96,7 +99,8 @@ def participant_slots(tracks: Tracks, forecast: Forecast | None, steps: int, dt:
             vel[s] = (futures[m, i, 0] - tracks.positions[i]) / dt
             rows[s] = i
             s += 1
-    return ParticipantSlots(centres, radii, mask, pos, vel, rows)
+    dropped = len(order) - len(set(int(r) for r in rows[:s]))
+    return ParticipantSlots(centres, radii, mask, pos, vel, rows, dropped)
 
 
 def _closest_on_segments(p: np.ndarray, seg: np.ndarray) -> np.ndarray:

@@ -244,7 +244,8 @@ class SicnavPlanner(MpcPlannerBase):
             "seg_a": static.a, "seg_b": static.b,
             "seg_need": static.rho + limits.radius + p.static_margin, "seg_mask": static.mask,
         }
-        return values, {"participants": int(slots.mask.sum()), "static_features": int(static.mask.sum())}
+        return values, {"participants": int(slots.mask.sum()), "static_features": int(static.mask.sum()),
+                        "dropped_agents": slots.dropped}
 
     def _full_guess(self, w0: np.ndarray, values: dict[str, np.ndarray]) -> np.ndarray:
         p, K, dt = self.params, self.steps, self.context.control_period
