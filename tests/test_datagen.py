@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +14,7 @@ from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.registry import default_registry
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
+from jppd_core.sim.world import World
 from jppd_joint.datagen.expert import PrivilegedExpert
 from jppd_joint.datagen.generate import MIN_SEED, generate, plan_episode, read_manifest
 from jppd_joint.datagen.recording import SCHEMA, load_episode
@@ -81,13 +83,21 @@ def test_plans_are_deterministic_and_use_training_seeds_only() -> None:
     plans = [plan_episode(i, MIN_SEED) for i in range(40)]
     assert [p.episode_seed for p in plans] == list(range(1000, 1040))
     assert plans[7] == plan_episode(7, MIN_SEED)
-    assert {p.family for p in plans} == {"corridor_bottleneck", "blind_corner", "plaza_crossing", "random_dynamic"}
-    assert {p.expert for p in plans} <= {"expert", "orca", "mpc_cv"} and "expert" in {p.expert for p in plans}
+    assert {p.family for p in plans} == {"corridor_bottleneck", "blind_corner", "plaza_crossing", "random_dynamic",
+                                         "gap_corridor"}
+    assert {p.expert for p in plans} <= {"teacher", "orca", "mpc_cv"} and "teacher" in {p.expert for p in plans}
+    gaps = [p for p in plans if p.family == "gap_corridor"]
+    assert len({json.dumps(p.overrides["world.props"]) + json.dumps(p.overrides["world.walls"]) for p in gaps}) == len(gaps)
     assert not all(p.holonomic for p in plans)
     for p in plans:
         if p.family == "random_dynamic":
             assert 2 <= p.overrides["participants.scripted.count"] <= 16
-        load_scenario(p.scenario_file, p.override_items())  # every drawn override is valid
+        sc = load_scenario(p.scenario_file, p.override_items())  # every drawn override is valid
+        if p.family == "gap_corridor":  # a new layout, and the robot alone can always get through
+            assert sc.name == "gap_corridor" and list(sc.world.size) == p.overrides["world.size"]
+            world = World(sc, p.episode_seed)
+            world.reset()
+            assert math.isfinite(world.shortest_path_m)
 
 
 def test_generate_resume_and_torn_manifest(tmp_path: Path) -> None:

@@ -21,9 +21,9 @@ from jppd_core.metrics import episode_metrics
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
 
-from .expert import PrivilegedExpert
+from .gaps import gap_corridor
+from .generate import FAMILIES, MIN_SEED, PRIVILEGED, SCENARIO_DIR, append_jsonl
 from .rollout_expert import RolloutExpert
-from .generate import FAMILIES, MIN_SEED, SCENARIO_DIR, append_jsonl
 
 STACK = ('stack={"tracker": {"type": "ground_truth"}, "predictor": {"type": "constant_velocity"}, '
          '"planner": {"type": "%s"}, "guidance": {"type": "none"}, "safety_filter": {"type": "passthrough"}}')
@@ -34,8 +34,10 @@ def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
     from jppd_core.registry import default_registry
 
     path = SCENARIO_DIR / FAMILIES[family][0]
-    privileged = {"expert": PrivilegedExpert, "teacher": RolloutExpert}.get(planner)
-    sc = load_scenario(path, [STACK % ("orca" if privileged else planner)])
+    privileged = PRIVILEGED.get(planner)
+    layout = gap_corridor(np.random.default_rng([seed, 0x6A7])) if family == "gap_corridor" else {}
+    sc = load_scenario(path, [*(f"{k}={json.dumps(v)}" for k, v in layout.items()),
+                              STACK % ("orca" if privileged else planner)])
     stack = build_stack(sc, default_registry())
     if privileged:
         stack = Stack(stack.tracker, stack.predictor, privileged(component_context(sc)), stack.guidance,

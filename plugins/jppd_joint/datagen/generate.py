@@ -26,21 +26,27 @@ from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
 
 from .expert import PrivilegedExpert
+from .gaps import gap_corridor
+from .rollout_expert import RolloutExpert
 from .recording import episode_arrays, write_episode
 
 MIN_SEED = 1000  # evaluation owns episode seeds 0-999
 SCENARIO_DIR = Path(__file__).resolve().parents[3] / "scenarios"
-# family -> (file, share of episodes, typical start-goal distance [m])
+# family -> (file, share of episodes, typical start-goal distance [m]); gap_corridor draws a new
+# layout per episode (gaps.py) over the corridor file, its distance is the drawn length
 FAMILIES = {
-    "corridor_bottleneck": ("corridor_bottleneck.yaml", 0.25, 18.0),
-    "blind_corner": ("blind_corner.yaml", 0.25, 11.7),
-    "plaza_crossing": ("plaza_crossing.yaml", 0.3, 13.4),
-    "random_dynamic": ("random_dynamic.yaml", 0.2, 12.0),
+    "corridor_bottleneck": ("corridor_bottleneck.yaml", 0.2, 18.0),
+    "blind_corner": ("blind_corner.yaml", 0.2, 11.7),
+    "plaza_crossing": ("plaza_crossing.yaml", 0.25, 13.4),
+    "random_dynamic": ("random_dynamic.yaml", 0.15, 12.0),
+    "gap_corridor": ("corridor_bottleneck.yaml", 0.2, 16.0),
 }
-# robot policy -> share; mpc_cv costs about 3 s per episode, so its share stays small
-POLICIES = (("expert", 0.75), ("orca", 0.15), ("mpc_cv", 0.10))
+# robot policy -> share: the rollout teacher (rollout_expert.py) labels most episodes; orca and
+# mpc_cv add other ways through (mpc_cv costs about 3 s per episode)
+POLICIES = (("teacher", 0.8), ("orca", 0.1), ("mpc_cv", 0.1))
+PRIVILEGED = {"expert": PrivilegedExpert, "teacher": RolloutExpert}  # read the live World
 UNICYCLE_SHARE = 0.25
-TIME_LIMIT_CAP_S = 25.0  # [s] keeps the 2,000-episode campaign near 30 min on 2 free cores (docs/data.md)
+TIME_LIMIT_CAP_S = 40.0  # [s] the teacher resolves a corridor jam in 30-50 s (docs/data.md)
 LIDAR_DROPOUT_SHARE = 0.3
 DRIFT_SHARE = 0.2
 
@@ -75,8 +81,9 @@ def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR) 
     expert = _pick(rng, POLICIES)
     holonomic = bool(rng.random() >= UNICYCLE_SHARE)
     path = scenario_dir / FAMILIES[family][0]
-    base = load_scenario(path)
-    ov: dict[str, Any] = {}
+    ov: dict[str, Any] = gap_corridor(rng) if family == "gap_corridor" else {}
+    base = load_scenario(path, [f"{k}={json.dumps(v)}" for k, v in ov.items()])
+    distance = ov["world.size"][0] - 2.4 if family == "gap_corridor" else FAMILIES[family][2]
     if not holonomic:
         ov["robot.kinematics"] = "unicycle"
     ov["robot.radius"] = round(float(rng.uniform(0.15, 0.3)), 3)
@@ -84,7 +91,7 @@ def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR) 
     ov["robot.max_accel"] = round(float(rng.uniform(1.0, 2.0)), 3)
     # Time limit: 1.6 x the nominal route at the drawn speed + 8 s (the default, 2.5 x + 10 s,
     # spends most of a blocked episode's compute on standing still).
-    ov["episode.time_limit"] = round(min(TIME_LIMIT_CAP_S, 1.6 * FAMILIES[family][2] / ov["robot.max_speed"] + 8.0), 1)
+    ov["episode.time_limit"] = round(min(TIME_LIMIT_CAP_S, 1.6 * distance / ov["robot.max_speed"] + 8.0), 1)
     speed_scale = float(rng.uniform(0.8, 1.2))
     radius_scale = float(rng.uniform(0.9, 1.1))
     for i, pop in enumerate(base.participants.populations):
@@ -104,7 +111,7 @@ def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR) 
                        "at": [0.0, 10.0], "duration": 5.0})
     ov["faults"] = faults
     ov["stack"] = {"tracker": {"type": "ground_truth"}, "predictor": {"type": "constant_velocity"},
-                   "planner": {"type": "orca" if expert == "expert" else expert},
+                   "planner": {"type": "orca" if expert in PRIVILEGED else expert},
                    "guidance": {"type": "none"}, "safety_filter": {"type": "passthrough"}}
     return EpisodePlan(index, family, str(path), expert, seed_base + index, holonomic, ov)
 
@@ -113,13 +120,13 @@ def build_episode(plan: EpisodePlan, registry: Any) -> tuple[config.Scenario, Cl
     """The scenario (overrides applied) and a ClosedLoop with the plan's robot policy attached."""
     scenario = load_scenario(plan.scenario_file, plan.override_items())
     stack = build_stack(scenario, registry)
-    if plan.expert == "expert":
-        expert = PrivilegedExpert(component_context(scenario))
-        stack = Stack(tracker=stack.tracker, predictor=stack.predictor, planner=expert,
+    privileged = PRIVILEGED.get(plan.expert)
+    if privileged is not None:
+        stack = Stack(tracker=stack.tracker, predictor=stack.predictor, planner=privileged(component_context(scenario)),
                       guidance=stack.guidance, safety_filter=stack.safety_filter,
-                      planner_name="privileged_expert", tracker_name=stack.tracker_name, faults=stack.faults)
+                      planner_name=f"privileged_{plan.expert}", tracker_name=stack.tracker_name, faults=stack.faults)
     loop = ClosedLoop(scenario, stack, compute_twin=False, keep_predictions=False)
-    if plan.expert == "expert":
+    if privileged is not None:
         stack.planner.attach(loop)  # type: ignore[attr-defined]
     return scenario, loop
 
