@@ -154,6 +154,13 @@ class JointPlanner(Planner):
         joint = samples.joint  # (M, A, K, 2) canonical
         robot_paths = speed_limited(joint[:, 0], self.context.robot.max_speed * cfg.dt)
         joint[:, 0] = robot_paths
+        n_samples = len(joint)
+        kinds, extra = self.extra_candidates(observation, tracks, rot)
+        if len(extra):  # deterministic candidates (jppd_hybrid), with the samples' mean participant rows
+            extra = speed_limited(extra, self.context.robot.max_speed * cfg.dt)
+            rows = np.repeat(joint[:, 1:].mean(0, keepdims=True), len(extra), 0)
+            joint = np.concatenate([joint, np.concatenate([extra[:, None], rows], 1).astype(joint.dtype)], 0)
+            robot_paths = joint[:, 0]
         sd = static.distance(torch.from_numpy(robot_paths).float()).numpy().astype(float)
         pos_c = tracks.positions @ rot.T
         vel_c = tracks.velocities @ rot.T
@@ -161,7 +168,7 @@ class JointPlanner(Planner):
         cv = pos_c[:, None] + vel_c[:, None] * steps  # (C, K, 2)
         goal_c = rot @ observation.goal.position
         # R(DSPG): the learned occupancy at the waypoints joins the selector's risk
-        occupancy = self.sampler.occupancy(robot_paths, samples.encoding) if self.params.guidance == "dspg" else None
+        occupancy = self._occupancy(robot_paths, samples.encoding, n_samples) if self.params.guidance == "dspg" else None
         sel = select(robot_paths, joint[:, 1:], cond.valid, cond.agent_feat[:, 0].astype(float), rr, goal_c,
                      sd, cv, tracks.radii, self.selection, occupancy, rot @ observation.robot.velocity, cfg.dt)
         t4 = time.perf_counter()
@@ -171,7 +178,7 @@ class JointPlanner(Planner):
         k_out = self.k_out
         diag: dict[str, Any] = {**timings, "dropped_agents": cond.dropped, "scores": sel.scores,
                                 "robot_samples": robot_paths[:, :k_out] @ to_frame.T}
-        futures = self._futures(observation.stamp, tracks, cond, joint[:, :, :k_out], to_frame)
+        futures = self._futures(observation.stamp, tracks, cond, joint[:n_samples, :, :k_out], to_frame)
         if sel.index is None:
             self.counts["no_feasible_sample"] += 1
             self.previous = None
@@ -183,8 +190,27 @@ class JointPlanner(Planner):
         traj = robot_path[:k_out] @ to_frame.T
         self.previous = observation.frame.points_to_world(traj)
         diag["selected"] = sel.index
+        if kinds:
+            kind = "sample" if sel.index < n_samples else kinds[sel.index - n_samples]
+            diag["selected_kind"] = kind
+            self.counts[f"chosen_{kind}"] = self.counts.get(f"chosen_{kind}", 0) + 1
         command = self._command(traj)
         return Plan(observation.stamp, traj, cfg.dt, command, futures, diag)
+
+    def _occupancy(self, robot_paths: np.ndarray, encoding: Any, n_samples: int) -> np.ndarray:
+        """(M + E, K) DSPG occupancy at the waypoints; the encoding holds M rows, so the E extra
+        candidates are evaluated in blocks of M (padded with their last row)."""
+        out = [self.sampler.occupancy(robot_paths[:n_samples], encoding)]
+        for i in range(n_samples, len(robot_paths), n_samples):
+            block = robot_paths[i:i + n_samples]
+            pad = np.repeat(block[-1:], n_samples - len(block), 0)
+            out.append(self.sampler.occupancy(np.concatenate([block, pad], 0), encoding)[:len(block)])
+        return np.concatenate(out, 0)
+
+    def extra_candidates(self, observation: Observation, tracks: Tracks, rot: np.ndarray) -> tuple[list[str], np.ndarray]:
+        """Candidate kinds and robot paths (E, K, 2) [m, canonical] scored beside the samples: none
+        here (``hybrid.HybridPlanner`` adds some)."""
+        return [], np.zeros((0, self.cfg.horizon, 2))
 
     def _draw(self, cond: Condition, static: StaticGeometry, robot_radius: float,
               warm: np.ndarray | None) -> tuple[SampleSet, dict[str, float]]:

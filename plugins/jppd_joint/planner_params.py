@@ -37,6 +37,16 @@ class JointPlannerParams(SamplingParams):
     segment_steps: int = Field(5, ge=1, le=64)
 
 
+HYBRID_KINDS = ("previous", "route", "mpc_cv")
+
+
+class HybridParams(JointPlannerParams):
+    """jppd_hybrid: which deterministic candidates join the samples (hybrid.py)."""
+
+    candidates: tuple[Literal["previous", "route", "mpc_cv"], ...] = HYBRID_KINDS
+    reroute_m: float = Field(1.5, gt=0)  # [m] recompute the route when the robot is this far off it
+
+
 class BladeParams(JointPlannerParams):
     """``blade_separate``: the predictor stage's checkpoint and steps on top of the JPPD keys.
 

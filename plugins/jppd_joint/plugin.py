@@ -2,7 +2,8 @@
 
 Planners ``jppd``, ``jppd_uni``, ``jppd_fixedrep``, ``jppd_noguide``, ``jppd_ddpm``, ``jppd_ddim``: one class
 (``planner.JointPlanner``) with preset parameters; a scenario's ``params`` override the preset.
-Planner ``blade_separate`` and predictor ``diffusion_predictor`` (BLADE-Separate, ``blade.py``).
+Planner ``jppd_hybrid`` (``hybrid.py``: the samples plus deterministic candidates). Planner
+``blade_separate`` and predictor ``diffusion_predictor`` (BLADE-Separate, ``blade.py``).
 Guidance ``dspg`` and ``fixed_repulsion``. torch is imported only when one of them is built.
 """
 
@@ -49,7 +50,7 @@ def variant_params(name: str, preset: dict[str, Any]):
 
 @hookimpl
 def jppd_register_planners() -> list[ComponentInfo]:
-    from jppd_joint.planner_params import BladeParams
+    from jppd_joint.planner_params import BladeParams, HybridParams
 
     out = []
     for name, (preset, text) in VARIANTS.items():
@@ -61,6 +62,14 @@ def jppd_register_planners() -> list[ComponentInfo]:
 
         return BladePlanner(context, BladeParams.model_validate(params))
 
+    def hybrid(params, context):
+        from jppd_joint.hybrid import HybridPlanner
+
+        return HybridPlanner(context, params)
+    out.append(ComponentInfo("jppd_hybrid", "planner", hybrid,
+                             "JPPD's samples plus the shifted previous plan, the route and mpc_cv's plan, "
+                             "one selector (what the learned sampler adds to a classical planner).",
+                             HybridParams))
     out.append(ComponentInfo("blade_separate", "planner", blade,
                              "BLADE-Separate: a diffusion predictor, then a planner on its frozen predictions.",
                              BladeParams))
