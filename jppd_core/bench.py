@@ -18,6 +18,11 @@ Files in ``OUT``:
   carries too as ``simulator``).
 - ``summary.json`` / ``summary.md``: tables and paired comparisons (``bench_report``);
   ``timings_summary.json``; figures (``bench_figures``).
+- ``.jppd.lock``: held (``outputs.OutputLock``) while a run writes the folder; a second run into
+  the same ``OUT`` is refused, a lock left by a killed run is taken over.
+
+A Ctrl-C keeps every finished episode, ends the running jobs at once (pool workers ignore SIGINT
+and are terminated by the parent) and says which were dropped; a rerun resumes.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import heapq
 import json
+import math
 import os
 import re
 import sys
@@ -234,21 +240,49 @@ def check_manifest(plan: BenchPlan, session: dict[str, Any] | None = None) -> No
 
 @dataclass
 class Progress:
-    """Done/total with an estimated time left, printed to ``stream``."""
+    """Done/total with an estimated time left, printed to ``stream``.
+
+    The estimate is per method: each method's remaining episodes times its mean wall time per
+    episode (from the episodes finished so far, earlier sessions' ``timings.jsonl`` included; a
+    method with none finished yet takes the mean of the others), scaled by this session's elapsed
+    time over the wall time of the episodes it finished (parallel workers, twins, overhead).
+    Without per-method figures it is elapsed / done x remaining.
+    """
 
     total: int
-    stream: TextIO | None = sys.stderr
+    stream: TextIO | None = None
+    remaining: dict[str, int] = field(default_factory=dict)  # method -> episodes still to run
+    walls: dict[str, list[float]] = field(default_factory=dict)  # method -> wall s of finished episodes
+    clock: Any = time.perf_counter
     done: int = 0
-    started: float = field(default_factory=time.perf_counter)
+    session_wall: float = 0.0  # wall s of the episodes finished in this session
+    started: float | None = None
 
-    def tick(self, text: str) -> None:
+    def __post_init__(self) -> None:
+        if self.started is None:
+            self.started = self.clock()
+
+    def tick(self, text: str, method: str | None = None, wall_s: float | None = None) -> None:
         self.done += 1
+        if method is not None:
+            self.remaining[method] = max(self.remaining.get(method, 1) - 1, 0)
+            if wall_s is not None and math.isfinite(wall_s) and wall_s >= 0:
+                self.walls.setdefault(method, []).append(float(wall_s))
+                self.session_wall += float(wall_s)
         if self.stream is None:
             return
-        elapsed = time.perf_counter() - self.started
-        left = elapsed / self.done * (self.total - self.done)
-        print(f"[{self.done}/{self.total}] {text} ({_dur(elapsed)} elapsed, about {_dur(left)} left)",
+        elapsed = self.clock() - self.started
+        print(f"[{self.done}/{self.total}] {text} ({_dur(elapsed)} elapsed, about {_dur(self.left(elapsed))} left)",
               file=self.stream, flush=True)
+
+    def left(self, elapsed: float) -> float:
+        """Estimated seconds to finish the remaining episodes."""
+        means = {m: sum(w) / len(w) for m, w in self.walls.items() if w}
+        if not means or self.session_wall <= 0 or sum(self.remaining.values()) != self.total - self.done:
+            return elapsed / max(self.done, 1) * (self.total - self.done)
+        fallback = sum(means.values()) / len(means)
+        work = sum(n * means.get(m, fallback) for m, n in self.remaining.items())
+        return work * elapsed / self.session_wall
 
 
 def _dur(s: float) -> str:
@@ -256,7 +290,10 @@ def _dur(s: float) -> str:
     return f"{s // 3600}h{s % 3600 // 60:02d}m" if s >= 3600 else (f"{s // 60}m{s % 60:02d}s" if s >= 60 else f"{s}s")
 
 
-def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sys.stderr,
+_STDERR: Any = object()  # sys.stderr as it is when called (a captured or replaced stream, too)
+
+
+def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = _STDERR,
              max_new: int | None = None) -> dict[str, int]:
     """Run every (method, family, seed, episode) of ``plan`` not already in ``OUT/episodes.jsonl``.
 
@@ -268,6 +305,8 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sy
     Returns:
         ``{"done_before": n, "ran": n, "total": n}``.
     """
+    if progress_stream is _STDERR:
+        progress_stream = sys.stderr
     check_manifest(plan, {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                           "code": code_fingerprint(), "simulator": simulator_fingerprint(),
                           "methods": list(plan.methods),
@@ -286,7 +325,15 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sy
             groups.append((fam, s, e, es, todo))
     done_before = sum(1 for fam, s, e, es in plan.schedule() for m in plan.methods if (m, fam.label, s, e) in store)
     pending = sum(len(g[4]) for g in groups)
-    progress = Progress(pending, progress_stream)
+    remaining: dict[str, int] = {m: 0 for m in plan.methods}
+    for g in groups:
+        for m in g[4]:
+            remaining[m] += 1
+    walls: dict[str, list[float]] = {}
+    for key, t in timings.rows.items():  # earlier sessions' finished episodes
+        if key in store and isinstance(t.get("wall_s"), (int, float)):
+            walls.setdefault(key[0], []).append(float(t["wall_s"]))
+    progress = Progress(pending, progress_stream, remaining, walls)
     if progress_stream is not None:
         print(f"{plan.suite.name}: {len(plan.methods)} method(s) x {len(plan.suite.families)} famil"
               f"{'y' if len(plan.suite.families) == 1 else 'ies'} x {len(plan.seeds)} seed(s) x "
@@ -326,7 +373,7 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sy
         store.append(record)
         ran += 1
         progress.tick(f"{key.method} {key.family} seed {key.seed} episode {key.episode} "
-                      f"(episode seed {es}): {_outcome(record)}")
+                      f"(episode seed {es}): {_outcome(record)}", key.method, timing.get("wall_s"))
 
     try:
         while groups or ready or inflight:
@@ -354,17 +401,34 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = sy
                     groups.clear()
                     ready.clear()
     except KeyboardInterrupt:
-        # keep what finished while the interrupt arrived, then let it propagate
+        # keep what finished while the interrupt arrived, end the rest now (waiting for them only
+        # to throw them away took a minute or more), say what was dropped, then let it propagate
         for h in executor.done_now(list(inflight)):
             try:
                 collect(h)
             except Exception:
                 pass
+        dropped = [_job_text(info) for info in inflight.values()]
+        abandon = getattr(executor, "abandon", None)
+        if abandon is not None:
+            abandon()
+        shown = "; ".join(dropped[:6]) + (f" and {len(dropped) - 6} more" if len(dropped) > 6 else "")
+        print(f"interrupted: kept {ran} episode(s) finished in this session ({len(store.rows)} in "
+              f"{plan.out / 'episodes.jsonl'}); dropped {len(dropped)} running job(s){': ' + shown if dropped else ''}; "
+              f"rerun the same command to resume", file=sys.stderr, flush=True)
         raise
     finally:
         store.finalize(plan.order())
         timings.finalize(plan.order())
     return {"done_before": done_before, "ran": ran, "total": total}
+
+
+def _job_text(info: tuple) -> str:
+    """An in-flight job of ``run_plan`` in words."""
+    if info[0] == "twin":
+        return f"the twin of {info[2].label} seed {info[3]} episode {info[4]} (episode seed {info[5]})"
+    key = info[1]
+    return f"{key.method} {key.family} seed {key.seed} episode {key.episode}"
 
 
 def _outcome(rec: dict[str, Any]) -> str:
@@ -437,7 +501,7 @@ def _reexec_isolated(args: Any) -> None:
 def main_bench(args: Any) -> int:
     """The ``jppd bench`` command (arguments from ``cli.build_parser``)."""
     from jppd_core import bench_report
-    from jppd_core.outputs import ensure_writable_dir
+    from jppd_core.outputs import OutputLock, ensure_writable_dir
     from jppd_core.streams import describe_episode_seeds
     from jppd_core.suite import load_suite, parse_methods, parse_seeds
 
@@ -463,13 +527,19 @@ def main_bench(args: Any) -> int:
         print(f"seeds: {describe_episode_seeds(plan.seeds, plan.episodes, strides)}", file=sys.stderr, flush=True)
         check_methods(methods)
         ensure_writable_dir(out, "--out" if args.out else "the default output folder")  # before any episode
-        executor = make_executor(args.executor, max(1, args.workers), getattr(args, "ray_address", None))
+        lock = OutputLock(out, "jppd " + " ".join(getattr(args, "argv", None) or ["bench", str(args.suite)]))
         try:
-            stats = run_plan(plan, executor)
+            executor = make_executor(args.executor, max(1, args.workers), getattr(args, "ray_address", None))
+            try:
+                stats = run_plan(plan, executor)
+            finally:
+                executor.shutdown()
+            print(f"ran {stats['ran']} episode(s); {stats['done_before']} were already done", file=sys.stderr)
+            report = bench_report.write_report(plan, n_boot=args.n_boot, figures=not args.no_figures)
         finally:
-            executor.shutdown()
-        print(f"ran {stats['ran']} episode(s); {stats['done_before']} were already done", file=sys.stderr)
-    report = bench_report.write_report(plan, n_boot=args.n_boot, figures=not args.no_figures)
+            lock.release()
+    else:
+        report = bench_report.write_report(plan, n_boot=args.n_boot, figures=not args.no_figures)
     print(report["text"])
     from jppd_core.summary import format_flags, summarize
 

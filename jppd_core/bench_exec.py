@@ -59,6 +59,15 @@ class EpisodeKey:
         return (self.method, self.family, self.seed, self.episode)
 
 
+def _process_worker_init() -> None:
+    """A pool worker: threads pinned, and Ctrl-C left to the parent (which ends the workers
+    itself; a worker that also took the SIGINT would die mid-job with a traceback)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    pin_threads()
+
+
 def pin_threads() -> None:
     """Worker initialiser: one BLAS/OpenMP/torch thread (env vars before any import uses them)."""
     os.environ.update(THREAD_ENV)
@@ -221,7 +230,7 @@ class ProcessExecutor:
         os.environ.update(THREAD_ENV)  # spawned children inherit it before importing numpy
         self.capacity = workers
         self.pool = cf.ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                           initializer=pin_threads)
+                                           initializer=_process_worker_init)
 
     def submit(self, fn: Callable[..., Any], *args: Any) -> cf.Future:
         return self.pool.submit(fn, *args)
@@ -238,6 +247,16 @@ class ProcessExecutor:
         return handle.result()
 
     def shutdown(self) -> None:
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+    def abandon(self) -> None:
+        """End the workers now, running jobs and all (after a Ctrl-C: their results would be
+        waited for at exit and then thrown away)."""
+        for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
+            try:
+                proc.terminate()
+            except (OSError, AttributeError):
+                pass
         self.pool.shutdown(wait=False, cancel_futures=True)
 
 

@@ -19,7 +19,7 @@ from jppd_core import errors
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from jppd_core.outputs import ensure_writable_dir
+    from jppd_core.outputs import OutputLock, ensure_writable_dir
     from jppd_core.registry import Registry
     from jppd_core.runner import run_scenario
     from jppd_core.streams import describe_episode_seeds
@@ -40,8 +40,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
     seeds = describe_episode_seeds([args.seed], args.episodes, [scenario.seeds.episode_stride])
     print(f"{scenario.name}: {args.episodes} episode(s), {seeds}, planner "
           f"{args.planner or scenario.stack.planner.type}", file=sys.stderr)
-    result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
-                          record=args.record, plot=args.plot, trust_checkpoint=args.trust_checkpoint)
+    lock = OutputLock(out, "jppd " + " ".join(getattr(args, "argv", None) or ["run", args.scenario])) if out else None
+    try:  # one run per folder: two appending to one episodes.jsonl would interleave
+        result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
+                              record=args.record, plot=args.plot, trust_checkpoint=args.trust_checkpoint)
+    finally:
+        if lock is not None:
+            lock.release()
     print(format_summary_table(result.summary))
     if out is not None:
         print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json"
