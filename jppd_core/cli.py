@@ -88,7 +88,8 @@ def run_scenario_file(path: str, sets: Sequence[str], planner: str | None) -> An
 def _cmd_validate(args: argparse.Namespace) -> int:
     from jppd_core.scenario_loading import main_validate
 
-    return main_validate(args.files)
+    sets = [item for value in (args.set or ()) for item in ("--set", value)]
+    return main_validate([*sets, *(["--traceback"] if args.traceback else []), "--", *args.files])
 
 
 def _cmd_plugins(args: argparse.Namespace) -> int:
@@ -137,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     val = sub.add_parser("validate", help="check scenario files; exit 2 with one line per problem")
     val.add_argument("files", nargs="+")
+    val.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a key in every file before checking it (repeatable), as for jppd run")
     val.set_defaults(func=_cmd_validate)
 
     plugins = sub.add_parser("plugins", help="list registered components by kind with their provider")

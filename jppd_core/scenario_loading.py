@@ -893,7 +893,8 @@ def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -
         The validated, frozen ``Scenario``.
     Raises:
         ConfigError: every problem as one line ``FILE: key.path: found X (line N); expected Y``,
-            the first ``MAX_PROBLEMS_SHOWN`` then ``... and N more problems``.
+            the first ``MAX_PROBLEMS_SHOWN`` then ``... and N more problems``; geometry outside
+            the world and unreachable robot starts or goals (``scenario_geometry``) included.
     """
     name = os.fspath(path)
     if isinstance(overrides, str):  # one override given bare, not a list of one
@@ -912,7 +913,7 @@ def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -
     if problems:
         raise ConfigError(_summarise(name, problems))
     try:
-        return Scenario.model_validate(data)
+        scenario = Scenario.model_validate(data)
     except ValidationError as err:
         found = []
         for e in err.errors(include_url=False):
@@ -926,6 +927,14 @@ def load_scenario(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -
         problem = _Problem("(top level)", f"a value the schema could not check ({type(err).__name__})",
                            "plain numbers, strings, lists and mappings")
         raise ConfigError([problem.line(name)]) from None
+    # geometry the schema accepts but no episode can use (outside the world, unreachable goals)
+    from jppd_core.scenario_geometry import geometry_problems
+
+    bad = [_Problem(_path_text(path), found + _origin(path, lines, origins), expected)
+           for path, found, expected in geometry_problems(scenario)]
+    if bad:
+        raise ConfigError(_summarise(name, bad))
+    return scenario
 
 
 def validate_file(path: str | os.PathLike[str], overrides: Sequence[str] = ()) -> list[str]:
