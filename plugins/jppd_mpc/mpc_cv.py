@@ -51,36 +51,17 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from jppd_core.interfaces import ComponentContext
 from jppd_core.types import Forecast, Observation, Tracks
 from jppd_mpc.base import MpcPlannerBase, goal_reference
+from jppd_mpc.params import MpcCvParams
 from jppd_mpc.robot_model import build_robot, robot_parameters
 from jppd_mpc.scene import participant_slots, repair_reference, static_slots
 from jppd_mpc.solver import NlpSolver
 
 SLACK_EPS = 1e-3  # [m] smoothing of max(0, violation)
 REF_MARGIN = 0.05  # [m] the reference keeps this beyond the static margin
-
-
-class MpcCvParams(BaseModel):
-    """Parameters of ``mpc_cv`` (see the module table)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-    max_participants: int = Field(6, ge=0, le=32)
-    samples_per_participant: int = Field(1, ge=1, le=20)
-    max_static: int = Field(8, ge=0, le=64)
-    sensing_range: float = Field(5.0, gt=0, allow_inf_nan=False)  # [m]
-    clearance_margin: float = Field(0.15, ge=0, allow_inf_nan=False)  # [m]
-    static_margin: float = Field(0.1, ge=0, allow_inf_nan=False)  # [m]
-    static_weight: float = Field(10.0, gt=0, allow_inf_nan=False)
-    goal_weight: float = Field(1.0, gt=0, allow_inf_nan=False)
-    smooth_weight: float = Field(5.0, ge=0, allow_inf_nan=False)
-    slack_weight: float = Field(200.0, gt=0, allow_inf_nan=False)
-    slack_weight_sq: float = Field(2000.0, ge=0, allow_inf_nan=False)
-    max_iter: int = Field(100, ge=1, le=10000)
 
 
 def soft_plus(v: ca.SX, eps: float) -> ca.SX:

@@ -62,41 +62,15 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
 
 from jppd_core.interfaces import ComponentContext
 from jppd_core.types import Forecast, Observation, Tracks
 from jppd_mpc.base import MpcPlannerBase, goal_reference
+from jppd_mpc.params import SicnavParams
 from jppd_mpc.mpc_cv import REF_MARGIN, SLACK_EPS, slack_cost, soft_plus, static_violations
 from jppd_mpc.robot_model import build_robot, robot_parameters, rollout
 from jppd_mpc.scene import participant_slots, repair_reference, static_slots
 from jppd_mpc.solver import NlpSolver
-
-
-class SicnavParams(BaseModel):
-    """Parameters of ``sicnav`` (see the module table)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
-
-    horizon_steps: int = Field(10, ge=2, le=64)
-    max_participants: int = Field(4, ge=0, le=16)
-    max_static: int = Field(8, ge=0, le=64)
-    sensing_range: float = Field(5.0, gt=0, allow_inf_nan=False)
-    orca_time_horizon: float = Field(0.5, gt=0, allow_inf_nan=False)
-    orca_responsibility: float = Field(0.5, gt=0, le=1, allow_inf_nan=False)
-    orca_radius_margin: float = Field(0.0, ge=0, allow_inf_nan=False)
-    orca_speed_factor: float = Field(1.3, ge=1, allow_inf_nan=False)
-    orca_min_speed: float = Field(0.6, gt=0, allow_inf_nan=False)
-    complementarity_eps: float = Field(1e-3, gt=0, allow_inf_nan=False)
-    clearance_margin: float = Field(0.15, ge=0, allow_inf_nan=False)
-    static_margin: float = Field(0.1, ge=0, allow_inf_nan=False)
-    static_weight: float = Field(10.0, gt=0, allow_inf_nan=False)
-    goal_weight: float = Field(1.0, gt=0, allow_inf_nan=False)
-    smooth_weight: float = Field(5.0, ge=0, allow_inf_nan=False)
-    disturbance_weight: float = Field(3.0, ge=0, allow_inf_nan=False)
-    slack_weight: float = Field(200.0, gt=0, allow_inf_nan=False)
-    slack_weight_sq: float = Field(2000.0, ge=0, allow_inf_nan=False)
-    max_iter: int = Field(100, ge=1, le=10000)
 
 
 def inner_orca_numpy(p: SicnavParams, robot_pos: np.ndarray, robot_vel: np.ndarray, h0: np.ndarray,
