@@ -15,7 +15,8 @@ Files in ``OUT``:
 - ``run.json``: the suite and scenario fingerprints (a resumed run must match them) and one entry
   per session (start time, methods, protocol, executor, a fingerprint of the loaded jppd code and
   the simulator's fingerprint, ``jppd_core.sim.simulator_fingerprint``, which every episode record
-  carries too as ``simulator``).
+  carries too as ``simulator``; and the plugins loaded, ``plugins.third_party`` naming every
+  third-party provider, SAFETY.md rule 8).
 - ``summary.json`` / ``summary.md``: tables and paired comparisons (``bench_report``);
   ``timings_summary.json``; figures (``bench_figures``).
 - ``.jppd.lock``: held (``outputs.OutputLock``) while a run writes the folder; a second run into
@@ -294,7 +295,7 @@ _STDERR: Any = object()  # sys.stderr as it is when called (a captured or replac
 
 
 def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = _STDERR,
-             max_new: int | None = None) -> dict[str, int]:
+             max_new: int | None = None, plugins: dict[str, Any] | None = None) -> dict[str, int]:
     """Run every (method, family, seed, episode) of ``plan`` not already in ``OUT/episodes.jsonl``.
 
     Args:
@@ -302,17 +303,23 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = _S
         executor: from ``bench_exec.make_executor``.
         progress_stream: where progress lines go (None: silent).
         max_new: stop after this many new episodes (tests use it to simulate an interruption).
+        plugins: ``Registry.plugin_record()`` of the registry the methods come from (loaded here
+            when not given); the session's entry in ``run.json`` names every third-party plugin.
     Returns:
         ``{"done_before": n, "ran": n, "total": n}``.
     """
     if progress_stream is _STDERR:
         progress_stream = sys.stderr
+    if plugins is None:
+        from jppd_core.registry import Registry
+
+        plugins = Registry.load().plugin_record()
     check_manifest(plan, {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                           "code": code_fingerprint(), "simulator": simulator_fingerprint(),
                           "methods": list(plan.methods),
                           "seeds": list(plan.seeds), "episodes": plan.episodes,
                           "executor": getattr(executor, "name", "?"),
-                          "workers": int(getattr(executor, "capacity", 1))})
+                          "workers": int(getattr(executor, "capacity", 1)), "plugins": plugins})
     store = JsonlStore(plan.out / "episodes.jsonl")
     timings = JsonlStore(plan.out / "timings.jsonl")
     twins = TwinCache(plan.out / "twins")
@@ -472,8 +479,8 @@ def resolve_plan(suite: Suite, methods: list[str], seeds: tuple[int, ...] | None
     return BenchPlan(suite, methods, tuple(seeds), int(episodes), ref, out, protocol)
 
 
-def check_methods(methods: Iterable[str]) -> None:
-    """Fail before any work when a planner or filter name is not registered."""
+def check_methods(methods: Iterable[str]) -> Any:
+    """Fail before any work when a planner or filter name is not registered; the registry."""
     from jppd_core.registry import Registry
     from jppd_core.suite import split_method
 
@@ -483,6 +490,7 @@ def check_methods(methods: Iterable[str]) -> None:
         registry.info("planner", planner)
         if filt is not None:
             registry.info("safety_filter", filt)
+    return registry
 
 
 def _reexec_isolated(args: Any) -> None:
@@ -525,13 +533,16 @@ def main_bench(args: Any) -> int:
     if not args.summarize_only:
         strides = {f.scenario.seeds.episode_stride for f in suite.families}
         print(f"seeds: {describe_episode_seeds(plan.seeds, plan.episodes, strides)}", file=sys.stderr, flush=True)
-        check_methods(methods)
+        from jppd_core.cli import note_third_party
+
+        registry = check_methods(methods)
+        note_third_party(registry)
         ensure_writable_dir(out, "--out" if args.out else "the default output folder")  # before any episode
         lock = OutputLock(out, "jppd " + " ".join(getattr(args, "argv", None) or ["bench", str(args.suite)]))
         try:
             executor = make_executor(args.executor, max(1, args.workers), getattr(args, "ray_address", None))
             try:
-                stats = run_plan(plan, executor)
+                stats = run_plan(plan, executor, plugins=registry.plugin_record())
             finally:
                 executor.shutdown()
             print(f"ran {stats['ran']} episode(s); {stats['done_before']} were already done", file=sys.stderr)

@@ -29,6 +29,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         raise errors.UserError(f"--seed: found {args.seed}; expected a suite seed >= 0 (episode seeds "
                                f"are episode_stride x seed + episode)")
     registry = Registry.load()
+    note_third_party(registry)
     if args.planner:
         registry.info("planner", args.planner)  # unknown name: a clear error before any work
     scenario = run_scenario_file(args.scenario, args.set or (), args.planner)
@@ -52,6 +53,13 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json"
               f"{', PNGs' if args.plot else ''}{', .rrd recordings' if args.record else ''})")
     return 0
+
+
+def note_third_party(registry: Any) -> None:
+    """Say on stderr which third-party plugins were loaded (they are named in run.json too)."""
+    for name, info in registry.third_party().items():
+        print(f"note: third-party plugin {name} loaded ({info['origin']}; provides "
+              f"{', '.join(info['components']) or 'no component'})", file=sys.stderr)
 
 
 def run_scenario_file(path: str, sets: Sequence[str], planner: str | None) -> Any:

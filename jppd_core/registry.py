@@ -126,6 +126,7 @@ class Registry:
         self.failed: dict[str, str] = {}  # plugin name -> why it did not load
         self.skipped: dict[str, str] = {}  # plugin name -> why it was not loaded (allow/block)
         self.warnings: list[str] = []  # every warning line reported while loading
+        self.first_party: set[str] = set()  # plugins shipped in the jppd distribution itself
 
     # ------------------------------------------------------------------------------- loading
     @classmethod
@@ -238,6 +239,9 @@ class Registry:
             self._fail(ep.name, f"importing {ep.value} raised {type(e).__name__}: {e}")
             return
         self.register_plugin(obj, ep.name, origin=_origin(ep))
+        dist = _dist_of(ep)
+        if ep.name in self.loaded and dist is not None and _canonical(dist.metadata["Name"] or "") == DISTRIBUTION:
+            self.first_party.add(ep.name)
 
     def _load_module(self, name: str, module: str, origin: str, hint: str) -> None:
         try:
@@ -246,6 +250,28 @@ class Registry:
             self._fail(name, f"importing {module} raised {type(e).__name__}: {e}; {hint}")
             return
         self.register_plugin(obj, name, origin=origin)
+        if name in self.loaded and module == BUILTIN_MODULE:
+            self.first_party.add(name)
+
+    def third_party(self) -> dict[str, dict[str, Any]]:
+        """Every loaded plugin not shipped in the jppd distribution (SAFETY.md rule 8).
+
+        Returns:
+            plugin name -> ``{"origin": where it came from (entry point and distribution, or
+            "registered in code"), "components": ["kind:name", ...]}``, sorted by name.
+        """
+        out: dict[str, dict[str, Any]] = {}
+        for name in sorted(set(self.loaded) - self.first_party):
+            comps = sorted(f"{e.kind}:{e.name}" for k in COMPONENT_KINDS for e in self._index[k].values()
+                           if e.provider == name)
+            out[name] = {"origin": self.loaded[name], "components": comps}
+        return out
+
+    def plugin_record(self) -> dict[str, Any]:
+        """What a run's record says about its plugins: ``third_party`` (as ``third_party()``),
+        ``first_party`` (names), ``failed`` and ``skipped`` (name -> why)."""
+        return {"third_party": self.third_party(), "first_party": sorted(self.first_party & set(self.loaded)),
+                "failed": dict(sorted(self.failed.items())), "skipped": dict(sorted(self.skipped.items()))}
 
     def _check_pending(self, obj: object | None) -> None:
         try:

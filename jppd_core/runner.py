@@ -218,7 +218,8 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
     """Build the stack (optionally with another planner), run, and write everything to ``out``.
 
     ``trust_checkpoint`` lets components load checkpoints without a recorded sha256 (they say so on
-    stderr); it is logged in ``run.json``.
+    stderr); it is logged in ``run.json``, as are the plugins loaded (``Registry.plugin_record``:
+    every third-party provider by name and origin) in each session's entry.
     """
     if (plot or record) and out is None:
         raise ValueError("run_scenario: plot and record write into out; give an output directory")
@@ -256,7 +257,12 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
     identity = json.loads(json.dumps(  # as it reads back from run.json
         {"scenario": scenario.name, "scenario_fingerprint": scenario_fingerprint(scenario),
          "planner": planner_spec, "seed": seed, "simulator": simulator_fingerprint()}, sort_keys=True))
-    log = EpisodeLog(out, identity, episodes, {"trust_checkpoint": True} if trust_checkpoint else None)
+    # SAFETY.md rule 8: the record names every third-party plugin provider loaded
+    record_plugins = getattr(registry, "plugin_record", None)
+    logged = {"plugins": record_plugins()} if record_plugins is not None else {}
+    if trust_checkpoint:
+        logged["trust_checkpoint"] = True
+    log = EpisodeLog(out, identity, episodes, logged or None)
     if log.done and progress:
         print(f"resuming {out}: {len(log.done)} of {episodes} episode(s) already done", file=sys.stderr, flush=True)
     try:
