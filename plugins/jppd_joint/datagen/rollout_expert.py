@@ -17,6 +17,10 @@ Strategies (each a closed-loop controller of the robot, re-evaluated every cycle
 * ``pass``: drive along the route in the lateral lane (within ``pass_width``) that keeps the most
   room to the people ahead, slower while that room is under ``pass_room`` (a walker standing in
   a corridor is passed, not waited for);
+* ``mpc_cv``: the registered ``mpc_cv`` planner on the world's ground-truth tracks with
+  constant-velocity forecasts, re-solved every ``mpc_every`` cycles and followed in between; it
+  costs about 20 times a cheap strategy, so it is tried only when no cheap one is collision-free
+  and gets ``good_progress`` closer to the goal;
 * ``yield``: step up to ``yield_offset`` to the roomier side of the route, then stand;
 * ``back_off`` (only after a stall): retreat along the route, then stand, so that people blocked
   by the robot (a cart that yields to it, the walkers behind the cart) can pass.
@@ -43,13 +47,15 @@ from typing import Any, Callable
 import numpy as np
 
 from jppd_core.adapters import trajectory_to_command
+from jppd_core.errors import ComponentFailure
 from jppd_core.shortest_path import point_segment_distance, segment_distance, shortest_path
 from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Tracks
 
 from .expert import ExpertParams, PrivilegedExpert, static_clearance
 
-STRATEGIES = ("cautious", "assertive", "route", "pass", "yield", "back_off")
-WAITING = ("yield",)  # left out once the robot has stood too long near people
+STRATEGIES = ("cautious", "assertive", "route", "pass", "mpc_cv", "yield", "back_off")
+WAITING = ("yield",)
+EXPENSIVE = ("mpc_cv",)  # tried only when no cheap strategy is safe and gets ``good_progress`` on  # left out once the robot has stood too long near people
 
 
 
@@ -79,6 +85,8 @@ class RolloutParams:
     max_hold_s: float = 12.0  # [s]
     min_progress: float = 0.3  # [m] route progress a rollout must show to count as a way out
     w_others: float = 0.3  # [-] weight of the participants' distance to their targets
+    good_progress: float = 1.0  # [m] route progress over a rollout that makes the expensive strategies unnecessary
+    mpc_every: int = 3  # [cycles] the mpc_cv strategy re-solves this often and follows its plan between
     prefer_cautious: float = 0.05  # [m] ties go to the batched expert (smoother data)
     switch_margin: float = 0.3  # [m] a new strategy must beat the current one by this much
 
@@ -151,6 +159,7 @@ class RolloutExpert(PrivilegedExpert):
         self._left = 0
         self._stalled_s = 0.0
         self._deadlocks = 0
+        self._mpc: Any = getattr(self, "_mpc", None)  # built on first use (casadi), kept across episodes
         self._back_spot: np.ndarray | None = None  # set while backing off from a deadlock
         self._held_s = 0.0
         self.deliberations = 0
@@ -185,6 +194,8 @@ class RolloutExpert(PrivilegedExpert):
             return route
         if name == "pass":
             return self._pass
+        if name == "mpc_cv":
+            return self._mpc_controller()
         if name == "back_off":
             return self._go_to(self._back_spot)
         spot = self._aside(world.robot_position.copy(), world)
@@ -207,6 +218,38 @@ class RolloutExpert(PrivilegedExpert):
             speed = min(max_speed, 2.0 * dist)
             return self._drive(w, to / max(dist, 1e-9) * speed if dist > 0.03 else np.zeros(2))
         return go_to
+
+    def _mpc_controller(self) -> Callable[[Any], tuple[np.ndarray, float]]:
+        """``mpc_cv`` driven from the world's own sensing through a fresh ground-truth tracker."""
+        from jppd_core.config import ComponentSpec
+        from jppd_core.registry import default_registry
+
+        if self._mpc is None:  # built once (loading the registry and casadi takes seconds)
+            self._registry = default_registry()
+            self._mpc = self._registry.create("planner", ComponentSpec(type="mpc_cv"), self.context)
+            self._predictor = self._registry.create("predictor", ComponentSpec(type="constant_velocity"), self.context)
+        self._mpc.reset(0)  # cold start: the same in a rollout and when followed
+        tracker = self._registry.create("tracker", ComponentSpec(type="ground_truth"), self.context)
+        tracker.reset(0)
+
+        state: dict[str, Any] = {"plan": None, "age": 0}
+
+        def mpc(w: Any) -> tuple[np.ndarray, float]:
+            obs = w.observe()
+            tracks = tracker.update(obs)
+            if state["plan"] is None or state["age"] >= self.rollout.mpc_every:
+                state["age"] = 0
+                try:
+                    plan = self._mpc.plan(obs, tracks, self._predictor.predict(tracks, obs))
+                    state["plan"] = obs.frame.points_to_world(np.asarray(plan.trajectory, float))
+                except ComponentFailure:
+                    state["plan"] = None
+                    return self._drive(w, np.zeros(2))
+            else:  # between solves: follow the last solution, one step on
+                state["plan"] = np.concatenate([state["plan"][1:], state["plan"][-1:]])
+            state["age"] += 1
+            return self._follow(w, state["plan"])
+        return mpc
 
     def _pass(self, world: Any) -> tuple[np.ndarray, float]:
         """Route direction plus a steer toward the lateral lane with the most room ahead."""
@@ -331,15 +374,21 @@ class RolloutExpert(PrivilegedExpert):
         rp = self.rollout
         stalled = self._stalled_s >= rp.stall_s
         if self._back_spot is not None:
-            names = ["cautious", "assertive", "route", "pass"]
+            names = ["cautious", "assertive", "route", "pass", "mpc_cv"]
         else:
             names = [s for s in STRATEGIES if (s not in WAITING or not stalled) and s != "back_off"]
         snap = world.snapshot()
         scores, left, safe = {}, {}, {}
+        here = self._route(world.robot_position)
         try:
-            for name in names:
+            for name in (n for n in names if n not in EXPENSIVE):
                 scores[name], left[name], safe[name] = self._score(world, name)
                 world.restore(snap)
+            # the expensive strategies only where no cheap one is safe and gets on
+            if not any(safe[n] and here - left[n] >= rp.good_progress for n in scores):
+                for name in (n for n in names if n in EXPENSIVE):
+                    scores[name], left[name], safe[name] = self._score(world, name)
+                    world.restore(snap)
         finally:
             world.restore(snap)
         if not stalled:  # a stalled robot takes whatever moves it; else prefer steadiness
@@ -350,12 +399,11 @@ class RolloutExpert(PrivilegedExpert):
         best = min(scores, key=scores.get)
         if self._back_spot is not None:  # hold the back-off spot until a way forward shows
             # past the point of the deadlock, not merely back to it
-            way = [n for n in names if safe[n] and left[n] <= self._deadlock_left - rp.clear_progress]
+            way = [n for n in scores if safe[n] and left[n] <= self._deadlock_left - rp.clear_progress]
             if way or self._held_s >= rp.max_hold_s:
                 self._back_spot = None
                 return min(way, key=scores.get) if way else best
             return "back_off"
-        here = self._route(world.robot_position)
         if stalled and here - min(left.values()) < rp.min_progress:
             self._deadlocks += 1  # no way forward: make room, farther each time
             back = min(rp.max_back, rp.back_distance * self._deadlocks)
