@@ -252,12 +252,21 @@ class ProcessExecutor:
     def abandon(self) -> None:
         """End the workers now, running jobs and all (after a Ctrl-C: their results would be
         waited for at exit and then thrown away)."""
-        for proc in list((getattr(self.pool, "_processes", None) or {}).values()):
-            try:
-                proc.terminate()
-            except (OSError, AttributeError):
-                pass
         self.pool.shutdown(wait=False, cancel_futures=True)
+        # every child, including a worker still starting (not yet in the pool's table on a loaded
+        # machine): one left running would be waited for at exit for the whole of its job
+        deadline = time.monotonic() + 2.0
+        while True:
+            procs = {id(p): p for p in [*(getattr(self.pool, "_processes", None) or {}).values(),
+                                        *multiprocessing.active_children()]}
+            for proc in procs.values():
+                try:
+                    proc.terminate()
+                except (OSError, AttributeError, ValueError):
+                    pass
+            if not multiprocessing.active_children() or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
 
 
 def _ray_call(fn: Callable[..., Any], *args: Any) -> Any:
