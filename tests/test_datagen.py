@@ -100,9 +100,13 @@ def test_plans_are_deterministic_and_use_training_seeds_only() -> None:
             assert math.isfinite(world.shortest_path_m)
 
 
+CAP = 4.0  # [s] short episodes: the campaign's machinery, not its length, is under test
+
+
 def test_generate_resume_and_torn_manifest(tmp_path: Path) -> None:
     out = tmp_path / "data"
-    assert generate(out, 3, workers=1, progress=False) == {"planned": 3, "skipped": 0, "written": 3, "failed": 0}
+    assert generate(out, 3, workers=1, progress=False, time_limit_cap=CAP) == {
+        "planned": 3, "skipped": 0, "written": 3, "failed": 0}
     records = read_manifest(out / "manifest.jsonl")
     assert sorted(records) == [0, 1, 2]
     for rec in records.values():
@@ -121,16 +125,17 @@ def test_generate_resume_and_torn_manifest(tmp_path: Path) -> None:
         assert bool(data["holonomic"]) == rec["holonomic"]
     # A rerun skips everything; a deleted file comes back byte-identical (same seed, same episode).
     first = (out / "episodes" / "000001.npz").read_bytes()
-    assert generate(out, 3, workers=1, progress=False)["written"] == 0
+    assert generate(out, 3, workers=1, progress=False, time_limit_cap=CAP)["written"] == 0
     (out / "episodes" / "000001.npz").unlink()
-    assert generate(out, 3, workers=1, progress=False) == {"planned": 3, "skipped": 2, "written": 1, "failed": 0}
+    assert generate(out, 3, workers=1, progress=False, time_limit_cap=CAP) == {
+        "planned": 3, "skipped": 2, "written": 1, "failed": 0}
     assert (out / "episodes" / "000001.npz").read_bytes() == first
     # A crash mid-append leaves a torn last line: it is ignored, and the next record still parses.
     manifest = out / "manifest.jsonl"
     lines = [ln for ln in manifest.read_text().splitlines() if json.loads(ln)["index"] != 2]
     manifest.write_text("\n".join(lines) + '\n{"index": 2, "fi')
     assert sorted(read_manifest(manifest)) == [0, 1]
-    assert generate(out, 3, workers=1, progress=False)["written"] == 1
+    assert generate(out, 3, workers=1, progress=False, time_limit_cap=CAP)["written"] == 1
     assert sorted(read_manifest(manifest)) == [0, 1, 2]
 
 
@@ -146,10 +151,11 @@ def test_a_failing_episode_is_counted_and_retried_on_rerun(tmp_path: Path, monke
 
     monkeypatch.setattr(gen, "run_episode", flaky)
     out = tmp_path / "data"
-    assert gen.generate(out, 2, workers=1, progress=False) == {"planned": 2, "skipped": 0, "written": 1, "failed": 1}
+    assert gen.generate(out, 2, workers=1, progress=False, time_limit_cap=CAP) == {
+        "planned": 2, "skipped": 0, "written": 1, "failed": 1}
     assert sorted(read_manifest(out / "manifest.jsonl")) == [1]
     monkeypatch.setattr(gen, "run_episode", real)
-    assert gen.generate(out, 2, workers=1, progress=False)["written"] == 1
+    assert gen.generate(out, 2, workers=1, progress=False, time_limit_cap=CAP)["written"] == 1
     assert sorted(read_manifest(out / "manifest.jsonl")) == [0, 1]
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from jppd_core.errors import UserError
 
-from .generate import FAMILIES, MIN_SEED, generate
+from .generate import FAMILIES, MIN_SEED, TIME_LIMIT_CAP_S, generate
 
 
 class _Parser(argparse.ArgumentParser):
@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     g.add_argument("--seed-base", type=int, default=MIN_SEED, help=f"episode seed of index 0 (>= {MIN_SEED})")
     g.add_argument("--quiet", action="store_true", help="no progress lines")
+    g.add_argument("--time-limit-cap", type=float, default=TIME_LIMIT_CAP_S,
+                   help=f"upper bound of each episode's time limit [s] (default {TIME_LIMIT_CAP_S:g}; "
+                        "a resumed campaign must use the same)")
     e = sub.add_parser("expert-eval", help="closed-loop reference rows of the privileged experts "
                        "(expert: batched; teacher: real-world rollouts) beside registered planners")
     e.add_argument("--families", default="corridor_bottleneck,blind_corner,plaza_crossing")
@@ -44,7 +47,8 @@ def main(argv: list[str]) -> int:
     """Entry point of ``jppd data``; bad input raises UserError (the core CLI exits 2)."""
     args = build_parser().parse_args(argv)
     if args.command == "generate":
-        counts = generate(args.out, args.episodes, args.workers, args.seed_base, progress=not args.quiet)
+        counts = generate(args.out, args.episodes, args.workers, args.seed_base, progress=not args.quiet,
+                          time_limit_cap=args.time_limit_cap)
         print(json.dumps(counts))
         return 1 if counts["failed"] else 0
     if args.command == "expert-eval":

@@ -72,8 +72,10 @@ def _pick(rng: np.random.Generator, table: tuple[tuple[str, float], ...]) -> str
     return str(rng.choice(names, p=np.array(shares) / sum(shares)))
 
 
-def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR) -> EpisodePlan:
-    """The deterministic plan of episode ``index`` (scenario, policy, randomisation, seed)."""
+def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR,
+                 time_limit_cap: float = TIME_LIMIT_CAP_S) -> EpisodePlan:
+    """The deterministic plan of episode ``index`` (scenario, policy, randomisation, seed);
+    ``time_limit_cap`` [s] bounds its time limit (a pilot or a test may ask for short episodes)."""
     if seed_base < MIN_SEED:
         raise UserError(f"--seed-base: {seed_base} is below {MIN_SEED} (seeds 0-999 are evaluation seeds)")
     rng = np.random.default_rng([seed_base, index, 0x4A505044])
@@ -91,7 +93,7 @@ def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR) 
     ov["robot.max_accel"] = round(float(rng.uniform(1.0, 2.0)), 3)
     # Time limit: 1.6 x the nominal route at the drawn speed + 8 s (the default, 2.5 x + 10 s,
     # spends most of a blocked episode's compute on standing still).
-    ov["episode.time_limit"] = round(min(TIME_LIMIT_CAP_S, 1.6 * distance / ov["robot.max_speed"] + 8.0), 1)
+    ov["episode.time_limit"] = round(min(time_limit_cap, 1.6 * distance / ov["robot.max_speed"] + 8.0), 1)
     speed_scale = float(rng.uniform(0.8, 1.2))
     radius_scale = float(rng.uniform(0.9, 1.1))
     for i, pop in enumerate(base.participants.populations):
@@ -182,7 +184,7 @@ def append_jsonl(path: Path, record: dict[str, Any]) -> None:
 
 
 def generate(out: Path, episodes: int, workers: int = 2, seed_base: int = MIN_SEED,
-             progress: bool = True) -> dict[str, int]:
+             progress: bool = True, time_limit_cap: float = TIME_LIMIT_CAP_S) -> dict[str, int]:
     """Run the campaign into ``out`` (resumable); returns counts {planned, skipped, written, failed}."""
     problems = []
     if episodes < 1:
@@ -191,6 +193,8 @@ def generate(out: Path, episodes: int, workers: int = 2, seed_base: int = MIN_SE
         problems.append(f"--workers: expected a positive integer, got {workers}")
     if seed_base < MIN_SEED:
         problems.append(f"--seed-base: {seed_base} is below {MIN_SEED} (seeds 0-999 are evaluation seeds)")
+    if not time_limit_cap > 0:
+        problems.append(f"--time-limit-cap: expected a positive number of seconds, got {time_limit_cap}")
     if out.exists() and not out.is_dir():
         problems.append(f"--out: {out} exists and is not a directory")
     if problems:
@@ -203,7 +207,7 @@ def generate(out: Path, episodes: int, workers: int = 2, seed_base: int = MIN_SE
     done = read_manifest(manifest)
     todo = [i for i in range(episodes)
             if not (i in done and (out / "episodes" / f"{i:06d}.npz").exists())]
-    plans = [plan_episode(i, seed_base) for i in todo]
+    plans = [plan_episode(i, seed_base, time_limit_cap=time_limit_cap) for i in todo]
     skipped = episodes - len(todo)
     started = time.perf_counter()
     written = 0
