@@ -86,15 +86,20 @@ def shortest_path_arena(tmp: Path, repeat: int) -> float:
     return best
 
 
-def oversized_refusal(tmp: Path, repeat: int) -> float:
-    path = tmp / "big.yaml"
-    path.write_text("name: t\n" + "#" * MAX_FILE_BYTES)
+def _best_refusal(path: Path, repeat: int) -> float:
+    """[s] the fastest of ``repeat`` refusals of the file at ``path``."""
     best = math.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
         _refuse(path)
         best = min(best, time.perf_counter() - t0)
     return best
+
+
+def oversized_refusal(tmp: Path, repeat: int) -> float:
+    path = tmp / "big.yaml"
+    path.write_text("name: t\n" + "#" * MAX_FILE_BYTES)
+    return _best_refusal(path, repeat)
 
 
 def alias_bomb_refusal(tmp: Path, repeat: int) -> float:
@@ -102,12 +107,7 @@ def alias_bomb_refusal(tmp: Path, repeat: int) -> float:
 
     path = tmp / "bomb.yaml"
     path.write_text(sl.BILLION_LAUGHS)
-    best = math.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        _refuse(path)
-        best = min(best, time.perf_counter() - t0)
-    return best
+    return _best_refusal(path, repeat)
 
 
 def lidar_scan(tmp: Path, repeat: int) -> float:
