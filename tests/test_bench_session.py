@@ -80,7 +80,10 @@ def test_one_ctrl_c_with_two_workers_keeps_finished_episodes_and_names_the_dropp
     proc = subprocess.Popen([sys.executable, "-m", "jppd_core.cli", "bench", str(suite), "--workers", "2",
                              "--out", str(out), "--no-figures", "--n-boot", "10"],
                             cwd=ROOT, stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-                            start_new_session=True)  # its own group: the cleanup below ends the workers too
+                            start_new_session=True,  # its own group: the cleanup below ends the workers too
+                            # a shell's background job (CI, nohup ... &) ignores SIGINT, and so would the
+                            # child: Python then installs no KeyboardInterrupt at all
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 240
         while not (out / "episodes.jsonl").exists() or not (out / "episodes.jsonl").read_text():

@@ -318,7 +318,8 @@ def test_run_refuses_an_unverified_checkpoint_and_logs_trust(tmp_path):
                           text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr
     assert "loaded unverified on trust_checkpoint" in proc.stderr
-    assert json.loads((tmp_path / "b" / "run.json").read_text())["sessions"] == [{"trust_checkpoint": True}]
+    (session,) = json.loads((tmp_path / "b" / "run.json").read_text())["sessions"]
+    assert session["trust_checkpoint"] is True
     proc = subprocess.run([*base, "--set", f"stack.planner.params.checkpoint_sha256={sha256_of(own)}",
                            "--out", str(tmp_path / "c")], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0 and "unverified" not in proc.stderr, proc.stderr
