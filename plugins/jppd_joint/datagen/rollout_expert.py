@@ -169,7 +169,7 @@ class RolloutExpert(PrivilegedExpert):
     # ----------------------------------------------------------------------- strategies
     def _controller(self, name: str, world: Any) -> Callable[[Any], tuple[np.ndarray, float]]:
         """A fresh closed-loop controller: world -> (world-frame velocity (2,), yaw rate)."""
-        lim, dt = self.context.robot, self.context.control_period
+        lim = self.context.robot
         if name in ("cautious", "assertive"):
             expert = PrivilegedExpert(self.context, self.params if name == "cautious" else self._assertive)
             state = {"plan": None, "age": 0}
@@ -363,7 +363,6 @@ class RolloutExpert(PrivilegedExpert):
 
     def deliberate(self, world: Any) -> str:
         """Try every allowed strategy from the current state; returns the best one's name."""
-        rp = self.rollout
         t0 = time.perf_counter()
         try:
             return self._deliberate(world)
