@@ -1,6 +1,11 @@
 """A CBF-filtered JPPD receding-horizon loop, written out as a deployment runs it.
 
     python examples/deploy_jppd_cbf.py [--scenario scenarios/jppd_cbf_deployment.yaml] [--seed 1000]
+                                       [--plugins joint,cbf,kalman]
+
+A deployment loads only the plugins its configuration lists (SAFETY.md rule 8): ``--plugins``
+names them (the built-in plugin always loads), every other installed entry point is skipped
+unimported, and a stack component that no listed plugin provides is refused before anything runs.
 
 Each control period: sense (LiDAR + odometry; the simulator stands in for the robot) -> track
 (Kalman filter on LiDAR clusters) -> plan (JPPD: M joint samples of the robot's and the people's
@@ -29,16 +34,44 @@ from jppd_core.streams import stream_int
 from jppd_core.types import Command
 
 ROOT = Path(__file__).resolve().parents[1]
+DEPLOY_PLUGINS = ("joint", "cbf", "kalman")  # jppd, cbf_qp, kalman; the rest is built in
+
+
+def deployment_registry(scenario, plugins: tuple[str, ...]) -> Registry:
+    """A registry of the built-in plugin and ``plugins`` only; every stack component must be there.
+
+    Raises:
+        errors.UserError: a component of the scenario's stack that none of them provides.
+    """
+    registry = Registry.load(allow=list(plugins))
+    missing = []
+    for kind in ("tracker", "predictor", "planner", "guidance", "safety_filter"):
+        name = getattr(scenario.stack, kind).type
+        if name not in registry.names(kind):
+            missing.append(f"stack.{kind}.type: {name!r} is provided by none of the listed plugins "
+                           f"({', '.join(plugins) or 'none'} and the built-in one); expected it in --plugins")
+    if missing:
+        raise errors.UserError(missing)
+    return registry
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(ROOT / "scenarios" / "jppd_cbf_deployment.yaml"))
     ap.add_argument("--seed", type=int, default=1000, help="episode seed (>= 1000: not an evaluation seed)")
+    ap.add_argument("--plugins", default=",".join(DEPLOY_PLUGINS),
+                    help="the only plugins to load besides the built-in one (comma-separated entry point names)")
     args = ap.parse_args()
 
     scenario = load_scenario(args.scenario)
-    stack = build_stack(scenario, Registry.load())
+    try:
+        registry = deployment_registry(scenario, tuple(p for p in args.plugins.split(",") if p))
+    except errors.UserError as exc:
+        print("\n".join(exc.lines), file=sys.stderr)
+        return 2
+    print(f"plugins loaded: {', '.join(sorted(registry.loaded))}; skipped: {', '.join(sorted(registry.skipped)) or 'none'}",
+          file=sys.stderr)
+    stack = build_stack(scenario, registry)
     for kind, comp in stack.components().items():
         comp.reset(stream_int(args.seed, f"component/{kind}"))
     world = World(scenario, args.seed, mode="robot")

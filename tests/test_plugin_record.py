@@ -70,3 +70,27 @@ def test_nothing_third_party_is_an_empty_record(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert main(["run", PLAZA, "--planner", "straight", "--set", "episode.time_limit=1", "--out", str(out)]) == 0
     assert _third_party(out / "run.json") == {}
+
+
+def _deploy_example():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("deploy_jppd_cbf", ROOT / "examples" / "deploy_jppd_cbf.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_the_deployment_loads_only_the_plugins_its_config_lists(acme) -> None:
+    from jppd_core.errors import UserError
+    from jppd_core.scenario_loading import load_scenario
+
+    deploy = _deploy_example()
+    scenario = load_scenario(ROOT / "scenarios" / "jppd_cbf_deployment.yaml")
+    registry = deploy.deployment_registry(scenario, deploy.DEPLOY_PLUGINS)
+    assert set(registry.loaded) == {"builtin", *deploy.DEPLOY_PLUGINS}
+    assert "acme" in registry.skipped and "acme_nav" not in sys.modules  # never imported
+    with pytest.raises(UserError) as err:
+        deploy.deployment_registry(scenario, ("joint", "kalman"))
+    assert err.value.lines == ["stack.safety_filter.type: 'cbf_qp' is provided by none of the listed plugins "
+                               "(joint, kalman and the built-in one); expected it in --plugins"]
