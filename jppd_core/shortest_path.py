@@ -256,6 +256,20 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
 
 
+def closest_on_polyline(points: np.ndarray, p: np.ndarray) -> tuple[int, float, float]:
+    """Where ``p`` (2,) [m] is closest to the polyline ``points`` (P >= 2, 2) [m].
+
+    Returns:
+        (segment index i, fraction t in [0, 1] along segment i, distance [m]).
+    """
+    a, b = points[:-1], points[1:]
+    ab = b - a
+    t = np.clip(np.sum((p - a) * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), 0.0, 1.0)
+    d = np.linalg.norm(a + t[:, None] * ab - p, axis=1)
+    i = int(np.argmin(d))
+    return i, float(t[i]), float(d[i])
+
+
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[m] Distance from points ``p`` (..., 2) to segments ``a``-``b`` (broadcast over leading axes)."""
     ab = b - a

@@ -262,5 +262,5 @@ def test_closed_loop_plaza_writes_finite_tracker_metrics() -> None:
     assert values["tracker_pos_rmse_m"] < 0.15
     assert values["tracker_vel_rmse_m_s"] < 0.5
     assert values["tracker_missed_share"] < 0.05
-    assert values["tracker_latency_s"] < 0.5
+    assert values["tracker_latency_s"] < 0.5  # simulated time to the first match, not wall time
     assert values["tracker_false_tracks_per_cycle"] < 1.0

@@ -7,12 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
+from jppd_core.loop import ClosedLoop
 from jppd_core.registry import default_registry
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.shortest_path import shortest_path_length
 from jppd_core.types import StaticMap
 from jppd_joint.datagen.evaluate import STACK
+from jppd_joint.datagen.generate import privileged_loop
 from jppd_joint.datagen.rollout_expert import STRATEGIES, RolloutExpert, RouteCostToGo
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -20,13 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _loop(name: str, overrides: list[str] | None = None) -> tuple[ClosedLoop, RolloutExpert]:
     sc = load_scenario(ROOT / "scenarios" / f"{name}.yaml", [STACK % "orca", *(overrides or [])])
-    stack = build_stack(sc, default_registry())
-    teacher = RolloutExpert(component_context(sc))
-    stack = Stack(stack.tracker, stack.predictor, teacher, stack.guidance, stack.safety_filter, "teacher",
-                  stack.tracker_name, stack.faults)
-    loop = ClosedLoop(sc, stack, compute_twin=False, keep_predictions=False)
-    teacher.attach(loop)
-    return loop, teacher
+    loop = privileged_loop(sc, default_registry(), "teacher")
+    return loop, loop.stack.planner
 
 
 def test_deliberation_restores_the_world_exactly():

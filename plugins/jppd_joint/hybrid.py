@@ -21,7 +21,7 @@ from typing import Any, Mapping
 import numpy as np
 from jppd_core.errors import PlannerFailure
 from jppd_core.interfaces import ComponentContext
-from jppd_core.shortest_path import shortest_path
+from jppd_core.shortest_path import closest_on_polyline, shortest_path
 from jppd_core.types import Forecast, Observation, Tracks
 
 from .planner import JointPlanner
@@ -33,13 +33,11 @@ from .planner_params import HybridParams
 def route_path(route: np.ndarray, position: np.ndarray, step: float, steps: int) -> np.ndarray:
     """(K, 2) [m] points ``step`` apart along the polyline ``route`` (P, 2) from ``position``'s
     closest point on it; the last route point repeats once reached."""
-    a, b = route[:-1], route[1:]
-    ab = b - a
-    t = np.clip(np.sum((position - a) * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), 0.0, 1.0)
-    i = int(np.argmin(np.linalg.norm(a + t[:, None] * ab - position, axis=1)))
+    a, ab = route[:-1], np.diff(route, axis=0)
+    i, t, _ = closest_on_polyline(route, position)
     seg = np.linalg.norm(ab, axis=1)
     along = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each route point
-    s0 = along[i] + t[i] * seg[i]
+    s0 = along[i] + t * seg[i]
     s = np.minimum(s0 + step * np.arange(1, steps + 1), along[-1])
     j = np.clip(np.searchsorted(along, s, side="right") - 1, 0, len(seg) - 1)
     f = (s - along[j]) / np.maximum(seg[j], 1e-12)
@@ -99,12 +97,8 @@ class HybridPlanner(JointPlanner):
         """(P, 2) [m] world-frame route to the goal, recomputed when the robot strays from it."""
         frame = observation.frame
         here = frame.points_to_world(observation.robot.position[None])[0]
-        if self._route_world is not None:
-            a, b = self._route_world[:-1], self._route_world[1:]
-            ab = b - a
-            t = np.clip(np.sum((here - a) * ab, 1) / np.maximum(np.sum(ab * ab, 1), 1e-12), 0.0, 1.0)
-            if float(np.min(np.linalg.norm(a + t[:, None] * ab - here, axis=1))) <= self.params.reroute_m:
-                return self._route_world
+        if self._route_world is not None and closest_on_polyline(self._route_world, here)[2] <= self.params.reroute_m:
+            return self._route_world
         pos, goal = observation.robot.position, observation.goal.position
         reach = float(np.linalg.norm(goal - pos)) + 10.0
         bounds = (float(pos[0] - reach), float(pos[1] - reach), float(pos[0] + reach), float(pos[1] + reach))

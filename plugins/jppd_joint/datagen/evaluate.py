@@ -16,13 +16,12 @@ from typing import Any
 import numpy as np
 
 from jppd_core.errors import UserError
-from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.metrics import episode_metrics
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
 
 from .gaps import gap_corridor
-from .generate import FAMILIES, MIN_SEED, PRIVILEGED, SCENARIO_DIR, append_jsonl
+from .generate import FAMILIES, MIN_SEED, PRIVILEGED, SCENARIO_DIR, append_jsonl, privileged_loop, worker_registry
 from .rollout_expert import RolloutExpert
 
 STACK = ('stack={"tracker": {"type": "ground_truth"}, "predictor": {"type": "constant_velocity"}, '
@@ -31,20 +30,12 @@ STACK = ('stack={"tracker": {"type": "ground_truth"}, "predictor": {"type": "con
 
 def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
     family, planner, seed = args
-    from jppd_core.registry import default_registry
-
     path = SCENARIO_DIR / FAMILIES[family][0]
-    privileged = PRIVILEGED.get(planner)
     layout = gap_corridor(np.random.default_rng([seed, 0x6A7])) if family == "gap_corridor" else {}
     sc = load_scenario(path, [*(f"{k}={json.dumps(v)}" for k, v in layout.items()),
-                              STACK % ("orca" if privileged else planner)])
-    stack = build_stack(sc, default_registry())
-    if privileged:
-        stack = Stack(stack.tracker, stack.predictor, privileged(component_context(sc)), stack.guidance,
-                      stack.safety_filter, f"privileged_{planner}", stack.tracker_name, stack.faults)
-    loop = ClosedLoop(sc, stack, compute_twin=False, keep_predictions=False)
-    if privileged:
-        stack.planner.attach(loop)  # type: ignore[attr-defined]
+                              STACK % ("orca" if planner in PRIVILEGED else planner)])
+    loop = privileged_loop(sc, worker_registry(), planner)
+    stack = loop.stack
     start = time.perf_counter()
     h = loop.run(seed)
     wall = time.perf_counter() - start

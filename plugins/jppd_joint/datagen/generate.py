@@ -118,19 +118,36 @@ def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR,
     return EpisodePlan(index, family, str(path), expert, seed_base + index, holonomic, ov)
 
 
-def build_episode(plan: EpisodePlan, registry: Any) -> tuple[config.Scenario, ClosedLoop]:
-    """The scenario (overrides applied) and a ClosedLoop with the plan's robot policy attached."""
-    scenario = load_scenario(plan.scenario_file, plan.override_items())
+def privileged_loop(scenario: config.Scenario, registry: Any, policy: str) -> ClosedLoop:
+    """A ClosedLoop of ``scenario``'s stack whose planner is ``policy``: a privileged expert of
+    ``PRIVILEGED`` (built here and attached to the loop's world) or the registered planner already
+    in the scenario's stack."""
     stack = build_stack(scenario, registry)
-    privileged = PRIVILEGED.get(plan.expert)
+    privileged = PRIVILEGED.get(policy)
     if privileged is not None:
         stack = Stack(tracker=stack.tracker, predictor=stack.predictor, planner=privileged(component_context(scenario)),
                       guidance=stack.guidance, safety_filter=stack.safety_filter,
-                      planner_name=f"privileged_{plan.expert}", tracker_name=stack.tracker_name, faults=stack.faults)
+                      planner_name=f"privileged_{policy}", tracker_name=stack.tracker_name, faults=stack.faults)
     loop = ClosedLoop(scenario, stack, compute_twin=False, keep_predictions=False)
     if privileged is not None:
         stack.planner.attach(loop)  # type: ignore[attr-defined]
-    return scenario, loop
+    return loop
+
+
+def build_episode(plan: EpisodePlan, registry: Any) -> tuple[config.Scenario, ClosedLoop]:
+    """The scenario (overrides applied) and a ClosedLoop with the plan's robot policy attached."""
+    scenario = load_scenario(plan.scenario_file, plan.override_items())
+    return scenario, privileged_loop(scenario, registry, plan.expert)
+
+
+def worker_registry() -> Any:
+    """The registry of this worker process, loaded once (loading it imports every plugin)."""
+    global _REGISTRY
+    if _REGISTRY is None:
+        from jppd_core.registry import default_registry
+
+        _REGISTRY = default_registry()
+    return _REGISTRY
 
 
 _REGISTRY: Any = None
@@ -138,13 +155,8 @@ _REGISTRY: Any = None
 
 def run_episode(plan: EpisodePlan, out: str) -> dict[str, Any]:
     """Play one planned episode, write its npz atomically; returns its manifest record."""
-    global _REGISTRY
-    if _REGISTRY is None:
-        from jppd_core.registry import default_registry
-
-        _REGISTRY = default_registry()
     start = time.perf_counter()
-    scenario, loop = build_episode(plan, _REGISTRY)
+    scenario, loop = build_episode(plan, worker_registry())
     history = loop.run(plan.episode_seed)
     arrays = episode_arrays(history, loop.world.static_map, plan.holonomic)
     name = f"episodes/{plan.index:06d}.npz"

@@ -48,7 +48,7 @@ import numpy as np
 
 from jppd_core.adapters import trajectory_to_command
 from jppd_core.errors import ComponentFailure
-from jppd_core.shortest_path import point_segment_distance, segment_distance, shortest_path
+from jppd_core.shortest_path import closest_on_polyline, point_segment_distance, segment_distance, shortest_path
 from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Tracks
 
 from .expert import ExpertParams, PrivilegedExpert, static_clearance
@@ -104,11 +104,16 @@ class RouteCostToGo:
 
     def __call__(self, p: np.ndarray) -> float:
         """Shortest distance from ``p`` via a path vertex in line of sight (walls and props)."""
+        return self._via(p)[1]
+
+    def _via(self, p: np.ndarray, min_gap: float = 0.0) -> tuple[int | None, float]:
+        """(index, route distance [m]) of the visible vertex at least ``min_gap`` away that gives the
+        shortest route from ``p``; (None, the shortest route ignoring walls) when none is visible."""
         d = np.linalg.norm(self.vertices - p, axis=1) + self.to_goal
         for i in np.argsort(d):
-            if self._visible(p, self.vertices[i]):
-                return float(d[i])
-        return float(d.min())
+            if self._visible(p, self.vertices[i]) and np.linalg.norm(self.vertices[i] - p) >= min_gap:
+                return int(i), float(d[i])
+        return None, float(d.min())
 
     def _visible(self, a: np.ndarray, b: np.ndarray) -> bool:
         """The segment a-b crosses no wall or polygon edge and keeps 2 cm from them and the discs."""
@@ -120,11 +125,8 @@ class RouteCostToGo:
 
     def behind(self, p: np.ndarray, distance: float) -> np.ndarray:
         """The route point ``distance`` back toward the start from ``p``'s closest route point."""
-        a, b = self.vertices[:-1], self.vertices[1:]
-        ab = b - a
-        t = np.clip(np.sum((p - a) * ab, axis=1) / np.maximum(np.sum(ab * ab, axis=1), 1e-12), 0.0, 1.0)
-        i = int(np.argmin(np.linalg.norm(a + t[:, None] * ab - p, axis=1)))
-        along = self.to_goal[i + 1] + (1.0 - t[i]) * float(np.linalg.norm(ab[i])) + distance
+        i, t, _ = closest_on_polyline(self.vertices, p)
+        along = self.to_goal[i + 1] + (1.0 - t) * float(np.linalg.norm(self.vertices[i + 1] - self.vertices[i])) + distance
         j = int(np.searchsorted(-self.to_goal, -along))  # first vertex at most ``along`` from the goal
         if j == 0:
             return self.vertices[0].copy()
@@ -134,12 +136,8 @@ class RouteCostToGo:
 
     def direction(self, p: np.ndarray) -> np.ndarray:
         """(2,) unit vector from ``p`` toward the next visible route vertex."""
-        d = np.linalg.norm(self.vertices - p, axis=1) + self.to_goal
-        for i in np.argsort(d):
-            if self._visible(p, self.vertices[i]) and np.linalg.norm(self.vertices[i] - p) > 0.05:
-                v = self.vertices[i] - p
-                return v / np.linalg.norm(v)
-        v = self.vertices[-1] - p
+        i, _ = self._via(p, min_gap=0.05)
+        v = self.vertices[-1 if i is None else i] - p
         return v / max(float(np.linalg.norm(v)), 1e-9)
 
 
