@@ -89,3 +89,49 @@ def test_a_stalled_robot_with_no_way_forward_backs_off():
     assert teacher.deliberate(world) == "back_off"
     teacher._score = lambda w, name: (1.0, here - 2.0, name == "route")  # type: ignore[method-assign]
     assert teacher.deliberate(world) == "route" and teacher._back_spot is None
+
+
+def _stalled_teacher():
+    loop, teacher = _loop("corridor_bottleneck")
+    from jppd_core.sim.world import World
+
+    world = World(loop.scenario, 1000)
+    world.reset()
+    teacher.attach(type("L", (), {"world": world})())
+    teacher._plan_route(world)
+    teacher._stalled_s = teacher.rollout.stall_s
+    return world, teacher
+
+
+def test_progress_that_ends_in_a_collision_is_no_way_out():
+    world, teacher = _stalled_teacher()
+    here = teacher._route(world.robot_position)
+    # only a colliding rollout gets on (into the cart); the safe ones stand
+    teacher._score = lambda w, name: ((50.0, here - 2.0, False) if name == "route"  # type: ignore[method-assign]
+                                      else (5.0, here, True))
+    assert teacher.deliberate(world) == "back_off" and teacher._deadlocks == 1
+
+
+def test_a_robot_getting_nowhere_for_deadlock_s_backs_off_whatever_the_rollouts_promise():
+    world, teacher = _stalled_teacher()
+    here = teacher._route(world.robot_position)
+    teacher._score = lambda w, name: (1.0, here - 1.0, True)  # type: ignore[method-assign]
+    teacher._no_progress_s = teacher.rollout.deadlock_s - 0.5
+    assert teacher.deliberate(world) != "back_off"  # the rollouts' way forward is tried first
+    teacher._no_progress_s = teacher.rollout.deadlock_s
+    assert teacher.deliberate(world) == "back_off" and teacher._no_progress_s == 0.0
+
+
+def test_the_no_progress_clock_runs_near_people_and_restarts_on_progress():
+    world, teacher = _stalled_teacher()
+    teacher._stalled_s = 0.0
+    teacher._track_progress(world, True, 0.1)
+    for _ in range(5):
+        teacher._track_progress(world, True, 0.1)  # near people, not moving: the clock runs
+    assert abs(teacher._no_progress_s - 0.5) < 1e-9
+    teacher._track_progress(world, False, 0.1)  # nobody near: restarted
+    assert teacher._no_progress_s == 0.0
+    teacher._track_progress(world, True, 0.1)
+    teacher._mark_left += teacher.rollout.progress_step  # as if the robot had been farther back
+    teacher._track_progress(world, True, 0.1)
+    assert teacher._no_progress_s == 0.0

@@ -29,12 +29,13 @@ Score of a rollout [m]: the route distance left to the goal at its end, plus ``w
 collides (``w_fault`` more when the robot was moving toward what it touched), plus ``w_close``
 per cycle closer than ``close_margin`` to a participant, plus ``w_others`` x the participants'
 summed distance to their current targets (so letting blocked people pass counts). A deadlock
-breaker: after ``stall_s`` of standing still near people, ``yield`` gives way to
-``back_off`` and the rollouts look ``stall_horizon`` cycles ahead; if no strategy then moves the
-robot ``min_progress`` closer to the goal, it backs off anyway, ``back_distance`` times the number
-of deadlocks so far (at most ``max_back``), and stands there until a forward strategy's rollout
-over ``stall_horizon`` gets ``clear_progress`` past the point of the deadlock without a collision
-(at most ``max_hold_s``).
+breaker: after ``stall_s`` of standing still, or of getting less than ``progress_step`` closer to
+the goal, near people, ``yield`` gives way to ``back_off`` and the rollouts look
+``stall_horizon`` cycles ahead; if no collision-free strategy then moves the robot
+``min_progress`` closer to the goal, or ``deadlock_s`` have passed without real progress, it backs
+off, ``back_distance`` times the number of deadlocks so far (at most ``max_back``), and stands
+there until a forward strategy's rollout over ``stall_horizon`` gets ``clear_progress`` past the
+point of the deadlock without a collision (at most ``max_hold_s``).
 """
 
 from __future__ import annotations
@@ -83,7 +84,11 @@ class RolloutParams:
     max_back: float = 5.0  # [m]
     clear_progress: float = 1.0  # [m] progress past the deadlock's point that ends its back-off
     max_hold_s: float = 12.0  # [s]
-    min_progress: float = 0.3  # [m] route progress a rollout must show to count as a way out
+    min_progress: float = 0.3  # [m] route progress a safe rollout must show to count as a way out
+    progress_step: float = 0.5  # [m] real route progress that resets the no-progress clock
+    deadlock_s: float = 10.0  # [s] this long near people without ``progress_step`` of real progress
+    # is a deadlock whatever the rollouts promise (a robot jiggling in a gap that the people
+    # beyond wait to use: each look finds a little progress that the next look undoes)
     w_others: float = 0.3  # [-] weight of the participants' distance to their targets
     good_progress: float = 1.0  # [m] route progress over a rollout that makes the expensive strategies unnecessary
     mpc_every: int = 3  # [cycles] the mpc_cv strategy re-solves this often and follows its plan between
@@ -156,6 +161,8 @@ class RolloutExpert(PrivilegedExpert):
         self._strategy = "cautious"
         self._left = 0
         self._stalled_s = 0.0
+        self._mark_left = math.inf  # route distance [m] when the no-progress clock last restarted
+        self._no_progress_s = 0.0
         self._deadlocks = 0
         self._mpc: Any = getattr(self, "_mpc", None)  # built on first use (casadi), kept across episodes
         self._back_spot: np.ndarray | None = None  # set while backing off from a deadlock
@@ -323,7 +330,7 @@ class RolloutExpert(PrivilegedExpert):
         rp = self.rollout
         control = self._controller(name, world)
         penalty = 0.0
-        long = self._stalled_s >= rp.stall_s or self._back_spot is not None
+        long = self._stalled() or self._back_spot is not None
         for _ in range(rp.stall_horizon if long else rp.horizon):
             v, yaw_rate = control(world)
             facts = world.step(v, yaw_rate)
@@ -369,7 +376,7 @@ class RolloutExpert(PrivilegedExpert):
 
     def _deliberate(self, world: Any) -> str:
         rp = self.rollout
-        stalled = self._stalled_s >= rp.stall_s
+        stalled = self._stalled()
         if self._back_spot is not None:
             names = ["cautious", "assertive", "route", "pass", "mpc_cv"]
         else:
@@ -401,12 +408,14 @@ class RolloutExpert(PrivilegedExpert):
                 self._back_spot = None
                 return min(way, key=scores.get) if way else best
             return "back_off"
-        if stalled and here - min(left.values()) < rp.min_progress:
+        way_out = max((here - left[n] for n in scores if safe[n]), default=-math.inf)
+        if stalled and (way_out < rp.min_progress or self._no_progress_s >= rp.deadlock_s):
             self._deadlocks += 1  # no way forward: make room, farther each time
             back = min(rp.max_back, rp.back_distance * self._deadlocks)
             self._back_spot = self._aside(self._route.behind(world.robot_position, back), world)
             self._held_s = 0.0
             self._deadlock_left = here
+            self._mark_left, self._no_progress_s = math.inf, 0.0
             return "back_off"
         return best
 
@@ -417,6 +426,19 @@ class RolloutExpert(PrivilegedExpert):
         self._goal_tolerance = float(sc.episode.goal_tolerance)
         self._route = RouteCostToGo(world.static_map, world.robot_position, self._goal,
                                     self.context.robot.radius + 0.05, (0.0, 0.0, *sc.world.size))
+
+    def _track_progress(self, world: Any, near: bool, dt: float) -> None:
+        """The no-progress clock [s]: time near people since the robot last got ``progress_step``
+        closer to the goal along the route (reset away from people and while backing off)."""
+        left = self._route(world.robot_position)
+        if not near or self._back_spot is not None or left <= self._mark_left - self.rollout.progress_step:
+            self._mark_left, self._no_progress_s = left, 0.0
+        else:
+            self._no_progress_s += dt
+
+    def _stalled(self) -> bool:
+        """Standing, or getting nowhere, near people for ``stall_s``."""
+        return max(self._stalled_s, self._no_progress_s) >= self.rollout.stall_s
 
     def _in_conflict(self, world: Any) -> bool:
         act = world.active & ~world.left
@@ -436,6 +458,7 @@ class RolloutExpert(PrivilegedExpert):
         speed = float(np.linalg.norm(world.robot_velocity))
         near = self._in_conflict(world)
         self._stalled_s = self._stalled_s + dt if (speed < self.rollout.stall_speed and near) else 0.0
+        self._track_progress(world, near, dt)
         self._held_s = self._held_s + dt if self._back_spot is not None else 0.0
         if self._left <= 0:
             if near or self._back_spot is not None:
