@@ -50,3 +50,14 @@ def test_unknown_candidate_is_refused():
 
     with pytest.raises(UserError, match="candidates"):
         _run("jppd_hybrid", {"candidates": ["teleport"]}, cycles=1)
+
+
+def test_keep_previous_puts_the_shifted_plan_beside_the_samples_of_jppd():
+    h_prev, planner = _run("jppd", {"keep_previous": True})
+    h_hyb, _ = _run("jppd_hybrid", {"candidates": ["previous"]})
+    # the same candidate set, the same selector: the same episode
+    np.testing.assert_array_equal(h_prev.robot_positions, h_hyb.robot_positions)
+    # every cycle with a previous plan (all but the first) counts what won
+    assert planner.counts.get("chosen_previous", 0) + planner.counts.get("chosen_sample", 0) == \
+        h_prev.steps - 1 - planner.counts["no_feasible_sample"]
+    assert planner.counts.get("chosen_previous", 0) > 0

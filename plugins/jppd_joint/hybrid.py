@@ -24,7 +24,7 @@ from jppd_core.interfaces import ComponentContext
 from jppd_core.shortest_path import closest_on_polyline, shortest_path
 from jppd_core.types import Forecast, Observation, Tracks
 
-from .planner import JointPlanner
+from .planner import JointPlanner, fit_length
 from .planner_params import HYBRID_KINDS as KINDS
 from .planner_params import HybridParams
 
@@ -70,11 +70,10 @@ class HybridPlanner(JointPlanner):
         k, dt = self.cfg.horizon, self.cfg.dt
         kinds, paths = [], []
         frame = observation.frame
-        if "previous" in self.params.candidates and self.previous is not None and len(self.previous) > 1:
-            p = frame.points_to_frame(self.previous)
-            shifted = np.concatenate([p[1:], p[-1:] + (p[-1:] - p[-2:-1])], 0)
+        shifted = self.shifted_previous(observation) if "previous" in self.params.candidates else None
+        if shifted is not None:
             kinds.append("previous")
-            paths.append(_fit(shifted, k))
+            paths.append(shifted)
         if "route" in self.params.candidates:
             route = self._route(observation)
             if route is not None:
@@ -88,7 +87,7 @@ class HybridPlanner(JointPlanner):
                 plan = None
             if plan is not None and len(plan.trajectory):
                 kinds.append("mpc_cv")
-                paths.append(_fit(np.asarray(plan.trajectory, float), k))
+                paths.append(fit_length(np.asarray(plan.trajectory, float), k))
         if not paths:
             return [], np.zeros((0, k, 2))
         return kinds, np.stack(paths) @ rot.T
@@ -110,14 +109,6 @@ class HybridPlanner(JointPlanner):
         steps = np.arange(1, self.context.horizon_steps + 1) * self.context.control_period
         traj = tracks.positions[:, None] + tracks.velocities[:, None] * steps[None, :, None]
         return Forecast(observation.stamp, tracks.ids, traj[None], np.ones(1), self.context.control_period)
-
-
-def _fit(path: np.ndarray, k: int) -> np.ndarray:
-    """``path`` (L, 2) cut or extended (last step repeated) to (K, 2)."""
-    if len(path) >= k:
-        return path[:k]
-    step = path[-1] - path[-2] if len(path) > 1 else np.zeros(2)
-    return np.concatenate([path, path[-1] + step * np.arange(1, k - len(path) + 1)[:, None]], 0)
 
 
 __all__ = ["HybridParams", "HybridPlanner", "KINDS", "route_path"]

@@ -21,6 +21,7 @@ Parameters (``stack.planner.params``; the registered variants preset some):
 | guide_clip | 1.0 | max norm of a waypoint's gradient (normalised units) |
 | risk_over | all | selection risk against `all` samples + constant velocity, or `own` rows |
 | w_consistency | 1.0 | selection weight of the change of command the candidate would make [1/(m/s)] |
+| keep_previous | false | the last selected plan, shifted one step, joins the samples as a candidate (a steady command) |
 | warm_start | false | start from the previous plan shifted one step, re-noised to `warm_rho` |
 | warm_rho | 0.5 | flow time of the warm start |
 | segment_steps | 5 | the executed segment: a holonomic base commands the mean velocity over its first steps |
@@ -208,9 +209,20 @@ class JointPlanner(Planner):
         return np.concatenate(out, 0)
 
     def extra_candidates(self, observation: Observation, tracks: Tracks, rot: np.ndarray) -> tuple[list[str], np.ndarray]:
-        """Candidate kinds and robot paths (E, K, 2) [m, canonical] scored beside the samples: none
-        here (``hybrid.HybridPlanner`` adds some)."""
-        return [], np.zeros((0, self.cfg.horizon, 2))
+        """Candidate kinds and robot paths (E, K, 2) [m, canonical] scored beside the samples: the
+        shifted previous plan with ``keep_previous`` (``hybrid.HybridPlanner`` adds more)."""
+        shifted = self.shifted_previous(observation) if self.params.keep_previous else None
+        if shifted is None:
+            return [], np.zeros((0, self.cfg.horizon, 2))
+        return ["previous"], shifted[None] @ rot.T
+
+    def shifted_previous(self, observation: Observation) -> np.ndarray | None:
+        """(K, 2) [m, planning frame] the last selected plan one step on (the plan the robot is
+        already on; its last step repeated at the end), or None on the first cycle."""
+        if self.previous is None or len(self.previous) < 2:
+            return None
+        p = observation.frame.points_to_frame(self.previous)
+        return fit_length(np.concatenate([p[1:], p[-1:] + (p[-1:] - p[-2:-1])], 0), self.cfg.horizon)
 
     def _draw(self, cond: Condition, static: StaticGeometry, robot_radius: float,
               warm: np.ndarray | None) -> tuple[SampleSet, dict[str, float]]:
@@ -258,4 +270,12 @@ class JointPlanner(Planner):
         return out
 
 
-__all__ = ["JointPlanner", "JointPlannerParams", "load_model", "prepare_cycle", "resolve_checkpoint"]
+def fit_length(path: np.ndarray, k: int) -> np.ndarray:
+    """``path`` (L, 2) cut or extended (last step repeated) to (K, 2)."""
+    if len(path) >= k:
+        return path[:k]
+    step = path[-1] - path[-2] if len(path) > 1 else np.zeros(2)
+    return np.concatenate([path, path[-1] + step * np.arange(1, k - len(path) + 1)[:, None]], 0)
+
+
+__all__ = ["JointPlanner", "fit_length", "JointPlannerParams", "load_model", "prepare_cycle", "resolve_checkpoint"]

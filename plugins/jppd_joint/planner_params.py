@@ -32,6 +32,7 @@ class JointPlannerParams(SamplingParams):
     guide_clip: float = Field(1.0, gt=0)
     risk_over: Literal["own", "all"] = "all"
     w_consistency: float = Field(1.0, ge=0)  # tuned on episode seeds 1000-1005 (docs/results/jppd.md)
+    keep_previous: bool = False  # the shifted previous plan is a candidate beside the samples
     warm_start: bool = False
     warm_rho: float = Field(0.5, ge=0, lt=1)
     segment_steps: int = Field(5, ge=1, le=64)
