@@ -101,11 +101,12 @@ def test_plot_episode_writes_a_readable_png(tmp_path, collision):
     data = out.read_bytes()
     assert data[:8] == PNG_MAGIC
     w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-    assert (w, h) == (1600, 800)
+    assert 800 <= w <= 2000 and 800 <= h <= 2000  # sized from the (square) world, cropped to its content
     img = _read_png(out)
+    assert img.shape[:2] == (h, w)
     assert img.std() > 20  # not blank
-    left, right = img[:, :800], img[:, 800:]
-    assert left.std() > 10 and right.std() > 10  # both panels drawn
+    top, bottom = img[: int(0.6 * h)], img[int(0.8 * h):]
+    assert top.std() > 10 and bottom.std() > 10  # both panels drawn: the map on top, time below
 
 
 def test_plot_without_participants(tmp_path):
