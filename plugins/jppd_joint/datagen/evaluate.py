@@ -1,11 +1,14 @@
 """The expert's reference row: closed-loop success / collision rates beside registered planners.
 
 Nominal scenarios (no randomisation), ground-truth tracker, passthrough filter, tuning episode
-seeds ``seed_start + e`` (>= 1000, never evaluation seeds).
+seeds ``seed_start + e`` (>= 1000, never evaluation seeds). A planner is ``expert``, ``teacher``, a
+registered name, or ``NAME:CHECKPOINT``: a learned planner (``jppd``) with that checkpoint file,
+whose sha256 each record carries (a resumed run redoes records of another file at that path).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sys
 import time
@@ -28,13 +31,27 @@ STACK = ('stack={"tracker": {"type": "ground_truth"}, "predictor": {"type": "con
          '"planner": {"type": "%s"}, "guidance": {"type": "none"}, "safety_filter": {"type": "passthrough"}}')
 
 
+def split_planner(planner: str) -> tuple[str, str | None]:
+    """``NAME:CHECKPOINT`` -> (NAME, CHECKPOINT); a plain name -> (name, None)."""
+    name, sep, checkpoint = planner.partition(":")
+    return name, (checkpoint if sep else None)
+
+
+def _sha256(path: str) -> str:
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).hexdigest()
+
+
 def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
     family, planner, seed = args
+    name, checkpoint = split_planner(planner)
     path = SCENARIO_DIR / FAMILIES[family][0]
     layout = gap_corridor(np.random.default_rng([seed, 0x6A7])) if family == "gap_corridor" else {}
-    sc = load_scenario(path, [*(f"{k}={json.dumps(v)}" for k, v in layout.items()),
-                              STACK % ("orca" if planner in PRIVILEGED else planner)])
-    loop = privileged_loop(sc, worker_registry(), planner)
+    items = [*(f"{k}={json.dumps(v)}" for k, v in layout.items()), STACK % ("orca" if name in PRIVILEGED else name)]
+    if checkpoint is not None:
+        items.append(f"stack.planner.params={json.dumps({'checkpoint': checkpoint})}")
+    sc = load_scenario(path, items)
+    loop = privileged_loop(sc, worker_registry(), name)
     stack = loop.stack
     start = time.perf_counter()
     h = loop.run(seed)
@@ -45,6 +62,8 @@ def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
            "near_misses": m["near_misses"], "hard_brakes": m["hard_brakes"],
            "min_clear": None if m["min_clearance_m"] is None else round(float(m["min_clearance_m"]), 4),
            "steps": int(h.steps), "wall_s": round(wall, 2), "simulator": simulator_fingerprint()}
+    if checkpoint is not None:
+        rec["checkpoint_sha256"] = _sha256(checkpoint)
     planner_obj = stack.planner
     if isinstance(planner_obj, RolloutExpert):
         rec["deliberations"] = planner_obj.deliberations
@@ -75,8 +94,12 @@ def reference(families: list[str], planners: list[str], episodes: int, seed_star
     """
     if seed_start < MIN_SEED:
         raise UserError(f"--seed-start: {seed_start} is below {MIN_SEED} (evaluation seeds)")
+    missing = [p for p in planners if split_planner(p)[1] is not None and not Path(split_planner(p)[1]).is_file()]
+    if missing:
+        raise UserError([f"--planners: {p}: checkpoint file not found" for p in missing])
+    digest = {p: _sha256(c) for p in planners for c in [split_planner(p)[1]] if c is not None}
     jobs = [(f, p, seed_start + e) for f in families for p in planners for e in range(episodes)]
-    done = _done(records)
+    done = {j: r for j, r in _done(records).items() if r.get("checkpoint_sha256") == digest.get(j[1])}
     todo = [j for j in jobs if j not in done]
     results = [done[j] for j in jobs if j in done]
     with ProcessPoolExecutor(max_workers=workers) as pool:

@@ -15,7 +15,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -73,13 +73,14 @@ def _pick(rng: np.random.Generator, table: tuple[tuple[str, float], ...]) -> str
 
 
 def plan_episode(index: int, seed_base: int, scenario_dir: Path = SCENARIO_DIR,
-                 time_limit_cap: float = TIME_LIMIT_CAP_S) -> EpisodePlan:
+                 time_limit_cap: float = TIME_LIMIT_CAP_S, families: Sequence[str] | None = None) -> EpisodePlan:
     """The deterministic plan of episode ``index`` (scenario, policy, randomisation, seed);
-    ``time_limit_cap`` [s] bounds its time limit (a pilot or a test may ask for short episodes)."""
+    ``time_limit_cap`` [s] bounds its time limit (a pilot or a test may ask for short episodes);
+    ``families`` restricts the family draw to these (their shares renormalised; default all)."""
     if seed_base < MIN_SEED:
         raise UserError(f"--seed-base: {seed_base} is below {MIN_SEED} (seeds 0-999 are evaluation seeds)")
     rng = np.random.default_rng([seed_base, index, 0x4A505044])
-    family = _pick(rng, tuple((f, s) for f, (_, s, _) in FAMILIES.items()))
+    family = _pick(rng, tuple((f, s) for f, (_, s, _) in FAMILIES.items() if families is None or f in families))
     expert = _pick(rng, POLICIES)
     holonomic = bool(rng.random() >= UNICYCLE_SHARE)
     path = scenario_dir / FAMILIES[family][0]
@@ -195,6 +196,30 @@ def append_jsonl(path: Path, record: dict[str, Any]) -> None:
         os.fsync(f.fileno())
 
 
+def run_jobs(fn: Callable[[Any, str], dict[str, Any]], jobs: Sequence[Any], out: str, workers: int,
+             report: Callable[[dict[str, Any]], None], fail: Callable[[int, BaseException], None]) -> None:
+    """``fn(job, out)`` for every job (``job.index``), in a process pool when ``workers`` > 1;
+    ``report(record)`` for each finished one, ``fail(index, exception)`` for each that raised."""
+    if workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            try:
+                rec = fn(job, out)
+            except Exception as exc:  # noqa: BLE001 - reported and counted by fail()
+                fail(job.index, exc)
+                continue
+            report(rec)
+        return
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {pool.submit(fn, job, out): job.index for job in jobs}
+        for fut in as_completed(futures):
+            try:
+                rec = fut.result()
+            except Exception as exc:  # noqa: BLE001 - reported and counted by fail()
+                fail(futures[fut], exc)
+                continue
+            report(rec)
+
+
 def generate(out: Path, episodes: int, workers: int = 2, seed_base: int = MIN_SEED,
              progress: bool = True, time_limit_cap: float = TIME_LIMIT_CAP_S) -> dict[str, int]:
     """Run the campaign into ``out`` (resumable); returns counts {planned, skipped, written, failed}."""
@@ -244,26 +269,9 @@ def generate(out: Path, episodes: int, workers: int = 2, seed_base: int = MIN_SE
         failed += 1
         print(f"  data: episode {index} failed: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
 
-    if workers == 1 or len(plans) <= 1:
-        for p in plans:
-            try:
-                rec = run_episode(p, str(out))
-            except Exception as exc:  # noqa: BLE001 - reported and counted, see fail()
-                fail(p.index, exc)
-                continue
-            report(rec)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(run_episode, p, str(out)): p.index for p in plans}
-            for fut in as_completed(futures):
-                try:
-                    rec = fut.result()
-                except Exception as exc:  # noqa: BLE001 - reported and counted, see fail()
-                    fail(futures[fut], exc)
-                    continue
-                report(rec)
+    run_jobs(run_episode, plans, str(out), workers, report, fail)
     return {"planned": episodes, "skipped": skipped, "written": written, "failed": failed}
 
 
-__all__ = ["EpisodePlan", "FAMILIES", "MIN_SEED", "POLICIES", "build_episode", "generate",
-           "plan_episode", "read_manifest", "run_episode"]
+__all__ = ["EpisodePlan", "FAMILIES", "MIN_SEED", "POLICIES", "append_jsonl", "build_episode", "generate",
+           "plan_episode", "read_manifest", "run_episode", "run_jobs", "worker_registry"]

@@ -15,10 +15,15 @@ def main(argv: list[str]) -> int:
     parser.add_argument("config", help="training YAML (configs/train_*.yaml)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="override a top-level key, e.g. steps=200 (repeatable; values parsed as YAML)")
+    parser.add_argument("--data", action="append", default=[], metavar="DIR",
+                        help="a data directory, replacing the config's data key (repeatable: the base campaign "
+                             "and each DAgger round's directory are aggregated)")
     parser.add_argument("--allow-stale-data", action="store_true",
                         help="train on episodes made on another simulator version (logged in log.jsonl)")
     args = parser.parse_args(argv)
-    overrides = {"allow_stale_data": True} if args.allow_stale_data else {}
+    overrides: dict = {"allow_stale_data": True} if args.allow_stale_data else {}
+    if args.data:
+        overrides["data"] = args.data
     for item in args.set:
         key, sep, value = item.partition("=")
         if not sep or not key:

@@ -2,7 +2,7 @@
 
 Example (configs/train_jppd.yaml)::
 
-    data: /tmp/jppd_runs/data_v1          # output of `jppd data generate`
+    data: /tmp/jppd_runs/data_v1          # output of `jppd data generate` (or a list of directories)
     work_dir: /tmp/jppd_runs/train_jppd    # resumable state, logs, curves
     output: checkpoints/jppd.pt            # the shipped checkpoint
     model: {attention: bidirectional}      # ModelConfig keys (sizes, layout, objective)
@@ -36,7 +36,7 @@ class LossConfig(BaseModel):
 class TrainConfig(BaseModel):
     """| key | default | meaning |
     |---|---|---|
-    | data | - | directory written by `jppd data generate` |
+    | data | - | directory written by `jppd data generate` or `jppd data dagger`, or a list of them (aggregated) |
     | work_dir | - | resumable state (`state.pt`), `log.jsonl`, `curves.png`, `curves.rrd` |
     | output | - | path of the final checkpoint (+ `.sha256`) |
     | model | {} | ModelConfig keys |
@@ -44,16 +44,16 @@ class TrainConfig(BaseModel):
     | steps, batch, lr, weight_decay, warmup | 40000, 64, 1e-4, 1e-4, 500 | AdamW with linear warm-up, then cosine to lr / 10 |
     | seed | 0 | torch / sampling seed |
     | stride | 1 | window stride within an episode |
-    | max_episodes | null | use only the first N episodes |
+    | max_episodes | null | use only the first N episode files of each data directory |
     | drop_stalls_after_s | null | leave out windows whose robot has been at rest this long [s] and stays still (deadlock waits) |
-    | val_fraction | 0.02 | episodes held out for the validation loss |
+    | val_fraction | 0.02 | episodes held out for the validation loss (the tail of each data directory) |
     | checkpoint_every, log_every | 1000, 50 | steps |
     | threads | 0 | torch intra-op threads (0 = torch default) |
     | allow_stale_data | false | train on episodes made on another simulator (`--allow-stale-data`; logged) |
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
-    data: str
+    data: str | list[str] = Field(min_length=1)
     work_dir: str
     output: str
     model: ModelConfig = ModelConfig()
@@ -72,6 +72,10 @@ class TrainConfig(BaseModel):
     log_every: int = Field(50, ge=1)
     threads: int = Field(0, ge=0)
     allow_stale_data: bool = False
+
+    def data_dirs(self) -> list[str]:
+        """The data directories, in order (one for a single ``data`` string)."""
+        return [self.data] if isinstance(self.data, str) else list(self.data)
 
 
 def load_train_config(path: str | Path, overrides: dict[str, Any] | None = None) -> TrainConfig:

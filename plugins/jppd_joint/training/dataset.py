@@ -9,7 +9,10 @@ model's FIELDS each window carries ``robot_rest_s`` (how long the robot has been
 and ``robot_still`` (its future stays within STILL_M), which the training option
 ``drop_stalls_after_s`` uses to leave long deadlock waits out.
 
-Windows are built once and cached beside the episodes (``windows-<spec>.npz``).
+Windows are built once and cached beside the episodes (``windows-<spec>.npz``). A DAgger record
+(``jppd data dagger``, datagen/dagger.py) lists its labelled samples under ``labels``: each a short
+episode file (the learner's past, the teacher's future) whose one window starts at its
+``first_window`` cycle.
 """
 
 from __future__ import annotations
@@ -47,11 +50,12 @@ def rest_durations(robot_vel: np.ndarray, dt: float) -> np.ndarray:
 
 
 def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 1,
-                    cut_end: int = 0) -> dict[str, np.ndarray]:
+                    cut_end: int = 0, first: int = 0) -> dict[str, np.ndarray]:
     """All windows of one episode (dict of arrays with a leading window axis).
 
     ``cut_end``: drop windows whose future reaches into the last ``cut_end`` cycles (used for
     episodes that end in a collision, so the robot row never imitates the approach to it).
+    ``first``: the first window's cycle (a DAgger label: its cycles before are history only).
     """
     rpos, rvel, rhead = ep["robot_pos"].astype(float), ep["robot_vel"].astype(float), ep["robot_heading"].astype(float)
     ppos, pvel = ep["part_pos"].astype(float), ep["part_vel"].astype(float)
@@ -62,7 +66,7 @@ def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 
     h, k = spec.history, spec.horizon
     out: dict[str, list] = {f: [] for f in FIELDS + EXTRA_FIELDS}
     rest_s = rest_durations(rvel, spec.dt)
-    for t in range(0, t_count - k + 1, stride):
+    for t in range(first, t_count - k + 1, stride):
         here = np.flatnonzero(seen[t])
         origin = rpos[t]
         idx = np.arange(t - h + 1, t + 1)
@@ -106,8 +110,9 @@ def _shift_discs(discs: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return d
 
 
-def _episode_files(data_dir: Path) -> list[tuple[Path, bool]]:
-    """(file, ended in a collision) of every episode listed in the manifest, sorted by file."""
+def _episode_files(data_dir: Path) -> list[tuple[Path, bool, int]]:
+    """(file, ended in a collision, first window's cycle) of every episode file listed in the
+    manifest (a DAgger record's labels included), sorted by file."""
     manifest = data_dir / "manifest.jsonl"
     files = []
     if manifest.is_file():
@@ -116,9 +121,11 @@ def _episode_files(data_dir: Path) -> list[tuple[Path, bool]]:
                 rec = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a torn last line of an interrupted campaign
-            f = data_dir / rec["file"]
-            if f.is_file():
-                files.append((f, rec.get("outcome") == "collision"))
+            if "file" in rec and (data_dir / rec["file"]).is_file():
+                files.append((data_dir / rec["file"], rec.get("outcome") == "collision", 0))
+            for label in rec.get("labels", ()):  # the teacher's futures never collide (dagger.py)
+                if (data_dir / label["file"]).is_file():
+                    files.append((data_dir / label["file"], False, int(label["first_window"])))
     return sorted(set(files))
 
 
@@ -160,9 +167,9 @@ def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limi
             if all(f in z.files for f in FIELDS + EXTRA_FIELDS):  # an older cache lacks the extras: rebuilt
                 return {f: z[f] for f in FIELDS + EXTRA_FIELDS}
     parts: dict[str, list] = {f: [] for f in FIELDS + EXTRA_FIELDS}
-    for j, (f, collided) in enumerate(files):
+    for j, (f, collided, first) in enumerate(files):
         with np.load(f) as z:
-            w = episode_windows({k: z[k] for k in z.files}, spec, stride, COLLISION_CUT if collided else 0)
+            w = episode_windows({k: z[k] for k in z.files}, spec, stride, COLLISION_CUT if collided else 0, first)
         for name, val in w.items():
             parts[name].append(val)
         if not quiet and (j % 50 == 0 or j == len(files) - 1):

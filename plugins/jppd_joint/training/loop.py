@@ -27,11 +27,28 @@ from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stale
 from jppd_joint.training.losses import LossWeights, joint_loss
 
 
-def _split(n_windows: int, cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Train / validation window indices: a fixed contiguous tail (whole episodes, roughly)."""
-    n_val = int(round(n_windows * cfg.val_fraction))
-    idx = np.arange(n_windows)
-    return idx[: n_windows - n_val], idx[n_windows - n_val:]
+def _split(sizes: list[int], cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Train / validation window indices: a fixed contiguous tail (whole episodes, roughly) of each
+    data directory's ``sizes[d]`` windows, so every directory (base campaign, DAgger rounds) is held out."""
+    train_idx, val_idx, start = [], [], 0
+    for n in sizes:
+        n_val = int(round(n * cfg.val_fraction))
+        idx = np.arange(start, start + n)
+        train_idx.append(idx[: n - n_val])
+        val_idx.append(idx[n - n_val:])
+        start += n
+    return np.concatenate(train_idx), np.concatenate(val_idx)
+
+
+def load_windows(cfg: TrainConfig, quiet: bool = False) -> tuple[dict[str, np.ndarray], list[int]]:
+    """The windows of every data directory, concatenated in order; returns (windows, per-directory counts)."""
+    parts = [build_windows(d, cfg.model.feature_spec(), cfg.stride, cfg.max_episodes, quiet=quiet)
+             for d in cfg.data_dirs()]
+    sizes = [len(p["ego"]) for p in parts]
+    if len(parts) == 1:
+        return parts[0], sizes
+    # field by field, freeing each directory's copy as it goes (the base campaign is GBs)
+    return {f: np.concatenate([p.pop(f) for p in parts]) for f in list(parts[0])}, sizes
 
 
 def _batch(windows: dict[str, np.ndarray], idx: np.ndarray, device: str) -> dict[str, torch.Tensor]:
@@ -62,25 +79,33 @@ def _save_state(path: Path, model: JointModel, opt: torch.optim.Optimizer, step:
     os.replace(tmp, path)
 
 
-def check_data_simulator(cfg: TrainConfig) -> dict[str, Any] | None:
-    """Refuse a dataset made on another simulator unless ``allow_stale_data``; then a log record.
+def check_data_simulator(cfg: TrainConfig) -> list[dict[str, Any]]:
+    """Refuse data made on another simulator unless ``allow_stale_data``; then one log record per
+    data directory with stale episodes.
 
     Raises:
-        UserError: stale episodes and ``allow_stale_data`` off.
+        UserError: stale episodes and ``allow_stale_data`` off (one line per such directory).
     """
     from jppd_core.errors import UserError
     from jppd_core.sim import simulator_fingerprint
 
-    stale, total, seen = stale_episodes(cfg.data)
-    if not stale:
-        return None
-    what = (f"{cfg.data}/manifest.jsonl: {stale} of {total} episodes were made on simulator "
-            f"{', '.join(seen)}, not this one ({simulator_fingerprint()})")
-    if not cfg.allow_stale_data:
-        raise UserError([f"{what}; regenerate them with `jppd data generate`, or pass --allow-stale-data"])
-    print(f"warning: {what}; training on them (--allow-stale-data)", file=sys.stderr)
-    return {"step": 0, "stale_data": {"episodes": stale, "of": total, "simulators": seen,
-                                      "current": simulator_fingerprint()}}
+    problems, notes = [], []
+    several = len(cfg.data_dirs()) > 1
+    for data in cfg.data_dirs():
+        stale, total, seen = stale_episodes(data)
+        if not stale:
+            continue
+        what = (f"{data}/manifest.jsonl: {stale} of {total} episodes were made on simulator "
+                f"{', '.join(seen)}, not this one ({simulator_fingerprint()})")
+        problems.append(f"{what}; regenerate them with `jppd data generate`, or pass --allow-stale-data")
+        if cfg.allow_stale_data:
+            print(f"warning: {what}; training on them (--allow-stale-data)", file=sys.stderr)
+        notes.append({"step": 0, **({"data": data} if several else {}),
+                      "stale_data": {"episodes": stale, "of": total, "simulators": seen,
+                                     "current": simulator_fingerprint()}})
+    if problems and not cfg.allow_stale_data:
+        raise UserError(problems)
+    return notes
 
 
 def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) -> Path:
@@ -91,9 +116,9 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
         torch.set_num_threads(cfg.threads)
     work = Path(cfg.work_dir)
     work.mkdir(parents=True, exist_ok=True)
-    stale_note = check_data_simulator(cfg)
-    windows = build_windows(cfg.data, cfg.model.feature_spec(), cfg.stride, cfg.max_episodes, quiet=quiet or rank > 0)
-    train_idx, val_idx = _split(len(windows["ego"]), cfg)
+    stale_notes = check_data_simulator(cfg)
+    windows, sizes = load_windows(cfg, quiet=quiet or rank > 0)
+    train_idx, val_idx = _split(sizes, cfg)
     dropped = 0
     if cfg.drop_stalls_after_s is not None:  # from training only: the held-out windows stay comparable
         keep = ~stall_windows(windows, cfg.drop_stalls_after_s)[train_idx]
@@ -107,7 +132,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank)
     np_rng = np.random.default_rng(cfg.seed * 1000 + rank)
-    log: list[dict[str, Any]] = [stale_note] if stale_note else []
+    log: list[dict[str, Any]] = list(stale_notes)
     step = 0
     if resume:
         model.load_state_dict(resume["model"])
@@ -159,7 +184,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
         _save_state(state_path, model, opt, step, gen, np_rng, log, sigma)
         write_curves(log, work)
         if step >= cfg.steps:
-            meta = {"steps": step, "train_windows": int(len(train_idx)), "data": str(cfg.data),
+            meta = {"steps": step, "train_windows": int(len(train_idx)), "data": cfg.data,
                     "final": log[-1] if log else {}, "train_config": cfg.model_dump(mode="json")}
             save_checkpoint(cfg.output, model, meta)
     if world > 1:
