@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from jppd_joint.ego_context import extra_features
+
 CLASS_CODES = {"pedestrian": 0, "wheelchair": 1, "cart": 2, "scripted": 3}
 N_CLASSES = 4
 EGO_FEATURES = 11
@@ -37,13 +39,14 @@ class FeatureSpec:
     dt: float = 0.1  # [s]
     grid: int = 16  # G x G static distance grid
     grid_resolution: float = 0.5  # [m] per cell
+    ego_extras: tuple[str, ...] = ()  # optional ego features (ego_context.py): route, rest, progress
 
 
 @dataclass
 class Condition:
     """The condition ``c_t`` of one cycle (numpy, float32), canonical frame.
 
-    ego: (EGO_FEATURES,); agent_hist: (n_max, H, 2) [m] positions relative to the robot;
+    ego: (EGO_FEATURES + extras,) (``ego_context.extras_size``); agent_hist: (n_max, H, 2) [m] positions relative to the robot;
     hist_valid: (n_max, H) bool; agent_feat: (n_max, AGENT_FEATURES); valid: (n_max,) bool
     (True = present); grid: (G, G) clipped static distance [m] / SDF_CLIP; slot_ids: (n_max,)
     source index of each slot (-1 empty); start: (n_max + 1, 2) [m] each row's current position.
@@ -116,6 +119,8 @@ def build_condition(
     history_valid: np.ndarray,
     segments: np.ndarray,
     discs: np.ndarray,
+    route_point: np.ndarray | None = None,
+    clocks: tuple[float, ...] = (),
 ) -> tuple[Condition, np.ndarray]:
     """One cycle's condition, all inputs in a robot-centred frame (robot at the origin).
 
@@ -125,6 +130,8 @@ def build_condition(
             codes of ``CLASS_CODES``; history (N, H, 2) [m] oldest first, last = current;
             history_valid (N, H) bool.
         segments: (S, 2, 2) [m] static edges; discs: (D, 3) [m] static discs.
+        route_point, clocks: the ``spec.ego_extras`` inputs from ``ego_context.EgoContext``
+            (route point (2,) [m] relative to the robot; the clocks already scaled).
     Returns:
         (condition, rotation): ``rotation`` (2, 2) maps the input frame to the canonical frame.
     """
@@ -137,6 +144,8 @@ def build_condition(
     gd = float(np.hypot(g[0], g[1]))
     ego = np.array([v[0], v[1], math.cos(heading), math.sin(heading), min(gd, GOAL_CLIP) / GOAL_CLIP,
                     lg[0], lg[1], max_speed, robot_radius, float(holonomic), 1.0], dtype=np.float32)
+    if spec.ego_extras:
+        ego = np.concatenate([ego, extra_features(spec.ego_extras, route_point, clocks, rot)])
 
     n = len(radii)
     pos = np.asarray(positions, float).reshape(n, 2) @ rot.T

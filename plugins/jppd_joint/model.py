@@ -20,6 +20,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from jppd_joint.ego_context import extras_size
 from jppd_joint.features import AGENT_FEATURES, EGO_FEATURES
 from jppd_joint.model_config import ModelConfig
 
@@ -59,7 +60,7 @@ class ConditionEncoder(nn.Module):
     def __init__(self, cfg: ModelConfig):
         super().__init__()
         d = cfg.d_model
-        self.ego = mlp(EGO_FEATURES, d, d)
+        self.ego = mlp(EGO_FEATURES + extras_size(cfg.ego_extras), d, d)
         self.grid = mlp(cfg.grid * cfg.grid, d, d)
         self.agent = mlp(cfg.history * 3 + AGENT_FEATURES, d, d)
         self.null_agent = nn.Parameter(torch.zeros(d))

@@ -27,6 +27,7 @@ class ModelConfig(BaseModel):
     | ddpm_steps | 100 | DDPM training schedule length |
     | sigma_data | 1.0 | [m] scale of the displacement targets (set from the data) |
     | occ_hidden | 128 | DSPG occupancy MLP width |
+    | ego_extras | () | optional ego features (ego_context.py): `route` (direction along the static shortest path), `rest` (time at rest), `progress` (time without progress to the goal) |
     | role | joint | `joint` (JPPD: every row generated), `predictor` (BLADE stage 1: participant rows only, the robot row absent), `planner` (BLADE stage 2: the robot row generated, participant rows given and frozen) |
     """
 
@@ -49,6 +50,8 @@ class ModelConfig(BaseModel):
     sigma_data: float = Field(1.0, gt=0)
     occ_hidden: int = Field(128, ge=8)
     role: Literal["joint", "predictor", "planner"] = "joint"
+    ego_extras: tuple[Literal["route", "rest", "progress"], ...] = ()
 
     def feature_spec(self) -> FeatureSpec:
-        return FeatureSpec(self.n_max, self.history, self.horizon, self.dt, self.grid, self.grid_resolution)
+        return FeatureSpec(self.n_max, self.history, self.horizon, self.dt, self.grid, self.grid_resolution,
+                           tuple(self.ego_extras))

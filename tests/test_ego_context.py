@@ -1,0 +1,70 @@
+"""The optional ego features (route direction, rest and no-progress clocks) of ego_context.py."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from jppd_joint.ego_context import (CLOCK_CLIP, PROGRESS_STEP, EgoContext, extra_features, point_ahead,
+                                    static_route)
+
+# a 10 m x 4 m room split by a wall at x = 5 with an opening at y in [3, 4]
+WALLS = np.array([[[0, 0], [10, 0]], [[10, 0], [10, 4]], [[10, 4], [0, 4]], [[0, 4], [0, 0]],
+                  [[5, 0], [5, 3]]], float)
+NO_DISCS = np.zeros((0, 3))
+
+
+def test_point_ahead_walks_along_the_route_and_stops_at_its_end():
+    route = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0]])
+    np.testing.assert_allclose(point_ahead(route, np.array([0.5, 0.3]), 2.0), [2.0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(point_ahead(route, np.array([2.1, 1.5]), 2.0), [2.0, 2.0], atol=1e-12)
+
+
+def test_the_route_goes_through_the_opening_not_straight_at_the_goal():
+    start, goal = np.array([2.0, 1.0]), np.array([8.0, 1.0])
+    route = static_route(WALLS, NO_DISCS, start, goal, 0.2)
+    assert route is not None and route[:, 1].max() > 3.0  # up through the opening
+    ctx = EgoContext(("route",), 0.2, 0.1)
+    point, clocks = ctx.update(start, np.zeros(2), goal, lambda: (WALLS, NO_DISCS))
+    assert clocks == ()
+    direction = extra_features(("route",), point - start, clocks, np.eye(2))
+    assert direction[1] > 0.5 and abs(np.linalg.norm(direction) - 1.0) < 1e-6  # mostly up, a unit vector
+
+
+def test_the_route_is_computed_once_and_again_only_when_the_robot_strays():
+    calls = []
+
+    def geometry():
+        calls.append(1)
+        return WALLS, NO_DISCS
+
+    ctx = EgoContext(("route",), 0.2, 0.1)
+    goal = np.array([8.0, 1.0])
+    ctx.update(np.array([2.0, 1.0]), np.zeros(2), goal, geometry)
+    ctx.update(np.array([2.3, 1.2]), np.zeros(2), goal, geometry)
+    assert len(calls) == 1
+    ctx.update(np.array([1.0, 3.6]), np.zeros(2), goal, geometry)  # far off the route
+    assert len(calls) == 2
+
+
+def test_the_clocks_count_rest_and_lack_of_progress_and_restart():
+    ctx = EgoContext(("rest", "progress"), 0.2, 0.1)
+    goal = np.array([10.0, 0.0])
+    none = lambda: (WALLS, NO_DISCS)  # noqa: E731
+    for _ in range(5):  # at rest: both clocks run
+        _, clocks = ctx.update(np.zeros(2), np.zeros(2), goal, none)
+    # rest counts from the first cycle (as the data's rest clock does); progress from the next
+    assert clocks == pytest.approx((0.5 / CLOCK_CLIP, 0.4 / CLOCK_CLIP))
+    # jiggling: moving (rest clock restarts) but getting nowhere (progress clock runs)
+    _, clocks = ctx.update(np.array([0.1, 0.0]), np.array([0.5, 0.0]), goal, none)
+    assert clocks == pytest.approx((0.0, 0.5 / CLOCK_CLIP))
+    _, clocks = ctx.update(np.array([PROGRESS_STEP, 0.0]), np.array([0.5, 0.0]), goal, none)
+    assert clocks == pytest.approx((0.0, 0.0))
+    for _ in range(200):  # clipped
+        _, clocks = ctx.update(np.array([PROGRESS_STEP, 0.0]), np.zeros(2), goal, none)
+    assert clocks == (1.0, 1.0)
+
+
+def test_unknown_extras_are_refused():
+    with pytest.raises(ValueError, match="ego_extras"):
+        EgoContext(("speedometer",), 0.2, 0.1)
