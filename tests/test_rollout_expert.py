@@ -74,7 +74,7 @@ def test_a_stalled_robot_with_no_way_forward_backs_off():
     loop, teacher = _loop("corridor_bottleneck")
     from jppd_core.sim.world import World
 
-    world = World(loop.scenario, 1000)
+    world = World(loop.scenario, 1000, mode="robot")
     world.reset()
     teacher.attach(type("L", (), {"world": world})())
     teacher._plan_route(world)
@@ -95,8 +95,10 @@ def _stalled_teacher():
     loop, teacher = _loop("corridor_bottleneck")
     from jppd_core.sim.world import World
 
-    world = World(loop.scenario, 1000)
+    world = World(loop.scenario, 1000, mode="robot")
     world.reset()
+    while world.cycle < 0:  # the warm-up: the robot appears at its start at cycle 0
+        world.step(np.zeros(2), 0.0)
     teacher.attach(type("L", (), {"world": world})())
     teacher._plan_route(world)
     teacher._stalled_s = teacher.rollout.stall_s
@@ -135,3 +137,30 @@ def test_the_no_progress_clock_runs_near_people_and_restarts_on_progress():
     teacher._mark_left += teacher.rollout.progress_step  # as if the robot had been farther back
     teacher._track_progress(world, True, 0.1)
     assert teacher._no_progress_s == 0.0
+
+
+def test_the_back_off_follows_the_route_around_the_trolley_not_through_it():
+    from jppd_joint.datagen.expert import static_clearance
+
+    world, teacher = _stalled_teacher()
+    start = np.array([10.96, 0.33])  # beside the bin, low in the corridor (corridor seed 1015)
+    teacher._back_arc = teacher._route.arc_to_goal(start) + 5.0  # 5 m back: beyond the trolley
+    teacher._back_spot = teacher._aside(teacher._route.behind(start, 5.0), world)
+    assert teacher._back_spot[0] < 7.0  # on the far side of the trolley (x 7.0-8.4)
+    control = teacher._controller("back_off", world)
+    fake = type("W", (), {"robot_position": start.copy(), "robot_heading": 0.0})()
+    sm = world.static_map
+    radius = teacher.context.robot.radius
+    for _ in range(200):  # holonomic base: integrate the commanded world velocity
+        v, _ = control(fake)
+        fake.robot_position = fake.robot_position + 0.1 * v
+        assert static_clearance(fake.robot_position[None], sm.edges, sm.discs)[0] > radius
+    assert np.linalg.norm(fake.robot_position - teacher._back_spot) < 0.1
+
+
+def test_a_back_off_whose_rollout_collides_stands_instead():
+    world, teacher = _stalled_teacher()
+    here = teacher._route(world.robot_position)
+    teacher._score = lambda w, name: ((90.0, here + 1.0, False) if name == "back_off"  # type: ignore[method-assign]
+                                      else (5.0, here, True))
+    assert teacher.deliberate(world) == "stand" and teacher._back_spot is not None

@@ -22,8 +22,10 @@ Strategies (each a closed-loop controller of the robot, re-evaluated every cycle
   costs about 20 times a cheap strategy, so it is tried only when no cheap one is collision-free
   and gets ``good_progress`` closer to the goal;
 * ``yield``: step up to ``yield_offset`` to the roomier side of the route, then stand;
-* ``back_off`` (only after a stall): retreat along the route, then stand, so that people blocked
-  by the robot (a cart that yields to it, the walkers behind the cart) can pass.
+* ``back_off`` (only after a stall): retreat along the route (following it back around props, not
+  in a straight line through them), step aside and stand, so that people blocked by the robot (a
+  cart that yields to it, the walkers behind the cart) can pass;
+* ``stand``: stand still; taken instead of a back-off whose rollout collides.
 
 Score of a rollout [m]: the route distance left to the goal at its end, plus ``w_collision`` if it
 collides (``w_fault`` more when the robot was moving toward what it touched), plus ``w_close``
@@ -54,7 +56,7 @@ from jppd_core.types import Command, Forecast, Frame2D, Observation, Plan, Track
 
 from .expert import ExpertParams, PrivilegedExpert, static_clearance
 
-STRATEGIES = ("cautious", "assertive", "route", "pass", "mpc_cv", "yield", "back_off")
+STRATEGIES = ("cautious", "assertive", "route", "pass", "mpc_cv", "yield", "back_off", "stand")
 WAITING = ("yield",)
 EXPENSIVE = ("mpc_cv",)  # tried only when no cheap strategy is safe and gets ``good_progress`` on  # left out once the robot has stood too long near people
 
@@ -128,10 +130,14 @@ class RouteCostToGo:
             return False
         return not (len(discs) and np.any(point_segment_distance(discs[:, :2], a, b) <= discs[:, 2] + 0.02))
 
+    def arc_to_goal(self, p: np.ndarray) -> float:
+        """[m] distance along the route to the goal from ``p``'s closest route point."""
+        i, t, _ = closest_on_polyline(self.vertices, p)
+        return float(self.to_goal[i + 1] + (1.0 - t) * float(np.linalg.norm(self.vertices[i + 1] - self.vertices[i])))
+
     def behind(self, p: np.ndarray, distance: float) -> np.ndarray:
         """The route point ``distance`` back toward the start from ``p``'s closest route point."""
-        i, t, _ = closest_on_polyline(self.vertices, p)
-        along = self.to_goal[i + 1] + (1.0 - t) * float(np.linalg.norm(self.vertices[i + 1] - self.vertices[i])) + distance
+        along = self.arc_to_goal(p) + distance
         j = int(np.searchsorted(-self.to_goal, -along))  # first vertex at most ``along`` from the goal
         if j == 0:
             return self.vertices[0].copy()
@@ -166,6 +172,7 @@ class RolloutExpert(PrivilegedExpert):
         self._deadlocks = 0
         self._mpc: Any = getattr(self, "_mpc", None)  # built on first use (casadi), kept across episodes
         self._back_spot: np.ndarray | None = None  # set while backing off from a deadlock
+        self._back_arc = 0.0  # [m] route distance to the goal of the back-off point
         self._held_s = 0.0
         self.deliberations = 0
         self.deliberation_s = 0.0  # [s] wall time spent in rollouts
@@ -202,7 +209,9 @@ class RolloutExpert(PrivilegedExpert):
         if name == "mpc_cv":
             return self._mpc_controller()
         if name == "back_off":
-            return self._go_to(self._back_spot)
+            return self._back_off()
+        if name == "stand":
+            return lambda w: self._drive(w, np.zeros(2))
         spot = self._aside(world.robot_position.copy(), world)
         return self._go_to(spot)
 
@@ -223,6 +232,19 @@ class RolloutExpert(PrivilegedExpert):
             speed = min(max_speed, 2.0 * dist)
             return self._drive(w, to / max(dist, 1e-9) * speed if dist > 0.03 else np.zeros(2))
         return go_to
+
+    def _back_off(self) -> Callable[[Any], tuple[np.ndarray, float]]:
+        """Back along the route to ``_back_arc`` from the goal, then to the aside ``_back_spot``."""
+        aside = self._go_to(self._back_spot)
+        speed = 0.6 * self.context.robot.max_speed
+
+        def back(w: Any) -> tuple[np.ndarray, float]:
+            pos = w.robot_position
+            if self._route.arc_to_goal(pos) >= self._back_arc - 0.2:
+                return aside(w)
+            to = self._route.behind(pos, 0.8) - pos  # a point a little farther back along the route
+            return self._drive(w, to / max(float(np.linalg.norm(to)), 1e-9) * speed)
+        return back
 
     def _mpc_controller(self) -> Callable[[Any], tuple[np.ndarray, float]]:
         """``mpc_cv`` driven from the world's own sensing through a fresh ground-truth tracker."""
@@ -331,7 +353,8 @@ class RolloutExpert(PrivilegedExpert):
         control = self._controller(name, world)
         penalty = 0.0
         long = self._stalled() or self._back_spot is not None
-        for _ in range(rp.stall_horizon if long else rp.horizon):
+        left_cycles = int((world.time_limit - world.time) / self.context.control_period + 1e-9)
+        for _ in range(max(0, min(rp.stall_horizon if long else rp.horizon, left_cycles))):
             v, yaw_rate = control(world)
             facts = world.step(v, yaw_rate)
             clear = facts["min_clearance"]
@@ -407,17 +430,28 @@ class RolloutExpert(PrivilegedExpert):
             if way or self._held_s >= rp.max_hold_s:
                 self._back_spot = None
                 return min(way, key=scores.get) if way else best
-            return "back_off"
+            return self._safe_back_off(world)
         way_out = max((here - left[n] for n in scores if safe[n]), default=-math.inf)
         if stalled and (way_out < rp.min_progress or self._no_progress_s >= rp.deadlock_s):
             self._deadlocks += 1  # no way forward: make room, farther each time
             back = min(rp.max_back, rp.back_distance * self._deadlocks)
+            self._back_arc = self._route.arc_to_goal(world.robot_position) + back
             self._back_spot = self._aside(self._route.behind(world.robot_position, back), world)
             self._held_s = 0.0
             self._deadlock_left = here
             self._mark_left, self._no_progress_s = math.inf, 0.0
-            return "back_off"
+            return self._safe_back_off(world)
         return best
+
+    def _safe_back_off(self, world: Any) -> str:
+        """``back_off`` if its rollout is collision-free, else ``stand`` (a retreat into someone, or
+        into a prop, would be the robot's fault)."""
+        snap = world.snapshot()
+        try:
+            _, _, safe = self._score(world, "back_off")
+        finally:
+            world.restore(snap)
+        return "back_off" if safe else "stand"
 
     def _plan_route(self, world: Any) -> None:
         """The episode's goal and static shortest path (once, at the first cycle)."""
