@@ -68,3 +68,21 @@ def test_the_clocks_count_rest_and_lack_of_progress_and_restart():
 def test_unknown_extras_are_refused():
     with pytest.raises(ValueError, match="ego_extras"):
         EgoContext(("speedometer",), 0.2, 0.1)
+
+
+def test_training_windows_carry_the_extras_replayed_from_the_first_cycle():
+    from jppd_joint.features import EGO_FEATURES, FeatureSpec
+    from jppd_joint.synthetic import synthetic_episode
+    from jppd_joint.training.dataset import episode_windows, rest_durations
+
+    ep = synthetic_episode(1000, steps=60, participants=2)
+    ep["robot_vel"][10:30] = 0.0  # a 2 s rest
+    spec = FeatureSpec(ego_extras=("route", "rest", "progress"))
+    w = episode_windows(ep, spec)
+    plain = episode_windows(ep, FeatureSpec())
+    assert w["ego"].shape[1] == EGO_FEATURES + 4
+    np.testing.assert_array_equal(w["ego"][:, :EGO_FEATURES], plain["ego"])  # the base features unchanged
+    rest = np.minimum(rest_durations(ep["robot_vel"].astype(float), spec.dt), CLOCK_CLIP) / CLOCK_CLIP
+    np.testing.assert_allclose(w["ego"][:, EGO_FEATURES + 2], rest[: len(w["ego"])], atol=1e-6)
+    route = w["ego"][:, EGO_FEATURES:EGO_FEATURES + 2]
+    np.testing.assert_allclose(np.linalg.norm(route, axis=1), 1.0, atol=1e-5)

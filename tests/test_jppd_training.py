@@ -323,3 +323,14 @@ def test_run_refuses_an_unverified_checkpoint_and_logs_trust(tmp_path):
     proc = subprocess.run([*base, "--set", f"stack.planner.params.checkpoint_sha256={sha256_of(own)}",
                            "--out", str(tmp_path / "c")], capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0 and "unverified" not in proc.stderr, proc.stderr
+
+
+def test_a_model_with_ego_extras_trains_with_velocity_dropout_and_keeps_its_extras(tmp_path, dataset):
+    from jppd_joint.features import EGO_FEATURES
+
+    extras = ["route", "rest", "progress"]
+    out = train(_cfg(tmp_path, dataset, steps=3, model={**TINY, "ego_extras": extras},
+                     loss={"ego_velocity_dropout": 0.5}), quiet=True)
+    model, _ = load_checkpoint(out)
+    assert list(model.cfg.ego_extras) == extras
+    assert model.net.encoder.ego[0].in_features == EGO_FEATURES + 4

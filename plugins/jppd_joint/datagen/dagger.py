@@ -37,6 +37,7 @@ from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
+from jppd_joint.ego_context import CLOCK_CLIP
 
 from .generate import (FAMILIES, TIME_LIMIT_CAP_S, EpisodePlan, append_jsonl, plan_episode, read_manifest, run_jobs,
                        worker_registry)
@@ -237,6 +238,8 @@ def learner_loop(plan: EpisodePlan, settings: DaggerSettings) -> tuple[ClosedLoo
     learner = stack.planner
     model_cfg = getattr(learner, "cfg", None)  # a JPPD planner: its checkpoint's H and K
     history = model_cfg.history if model_cfg is not None else scenario.episode.history_steps
+    if model_cfg is not None and model_cfg.ego_extras:  # the rest / progress clocks need their past
+        history = max(history, int(round(CLOCK_CLIP / scenario.episode.control_period)) + 1)
     horizon = model_cfg.horizon if model_cfg is not None else scenario.episode.horizon_steps
     teacher = RolloutExpert(component_context(scenario))
     ep = scenario.episode

@@ -30,6 +30,7 @@ class LossConfig(BaseModel):
     lambda_clf: float = Field(0.1, ge=0)
     eta: float = Field(0.01, ge=0)
     robot_mask_rate: float = Field(0.15, ge=0, le=1)
+    ego_velocity_dropout: float = Field(0.0, ge=0, le=1)  # share of windows trained without the robot's velocity
     occ_queries: int = Field(48, ge=4)
 
 

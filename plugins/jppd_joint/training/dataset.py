@@ -24,13 +24,13 @@ from pathlib import Path
 
 import numpy as np
 
+from jppd_joint.ego_context import REST_SPEED, EgoContext
 from jppd_joint.features import FeatureSpec, build_condition
 
 FIELDS = ("ego", "agent_hist", "hist_valid", "agent_feat", "valid", "grid", "y0", "loss_mask")
 
 
 COLLISION_CUT = 20  # cycles before a collision whose robot futures are not imitated
-REST_SPEED = 0.05  # [m/s] below this the robot counts as at rest (benchmarks/data_inertia.py)
 STILL_M = 0.1  # [m] a future whose end stays this close to the start keeps the robot still
 EXTRA_FIELDS = ("robot_rest_s", "robot_still")
 
@@ -66,6 +66,7 @@ def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 
     h, k = spec.history, spec.horizon
     out: dict[str, list] = {f: [] for f in FIELDS + EXTRA_FIELDS}
     rest_s = rest_durations(rvel, spec.dt)
+    extras = ego_extra_inputs(ep, spec, t_count) if spec.ego_extras else None
     for t in range(first, t_count - k + 1, stride):
         here = np.flatnonzero(seen[t])
         origin = rpos[t]
@@ -82,7 +83,9 @@ def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 
             holonomic=bool(ep["holonomic"]), positions=ppos[t, here] - origin, velocities=pvel[t, here],
             radii=radii[here], classes=classes[here], history=hist, history_valid=hval,
             segments=ep["static_segments"].astype(float) - origin if len(ep["static_segments"]) else ep["static_segments"],
-            discs=_shift_discs(ep["static_discs"], origin))
+            discs=_shift_discs(ep["static_discs"], origin),
+            route_point=None if extras is None or extras[t][0] is None else extras[t][0] - origin,
+            clocks=() if extras is None else extras[t][1])
         fut = slice(t + 1, t + k + 1)
         y0 = np.zeros((spec.n_max + 1, k, 2), np.float32)
         mask = np.zeros((spec.n_max + 1, k), bool)
@@ -102,6 +105,17 @@ def episode_windows(ep: dict[str, np.ndarray], spec: FeatureSpec, stride: int = 
     if not out["ego"]:
         return {}
     return {f: np.stack(v) for f, v in out.items()}
+
+
+def ego_extra_inputs(ep: dict[str, np.ndarray], spec: FeatureSpec,
+                     cycles: int) -> list[tuple[np.ndarray | None, tuple[float, ...]]]:
+    """(route point (2,) [m, world] or None, clocks) at each of the first ``cycles`` cycles: the
+    episode replayed through ``EgoContext`` from its first cycle, as the planner sees it live."""
+    ctx = EgoContext(spec.ego_extras, float(ep["robot_radius"]), spec.dt)
+    rpos, rvel = ep["robot_pos"].astype(float), ep["robot_vel"].astype(float)
+    goal = ep["goal"].astype(float)
+    geometry = (ep["static_segments"].astype(float).reshape(-1, 2, 2), ep["static_discs"].astype(float).reshape(-1, 3))
+    return [ctx.update(rpos[t], rvel[t], goal, lambda: geometry) for t in range(cycles)]
 
 
 def _shift_discs(discs: np.ndarray, origin: np.ndarray) -> np.ndarray:
@@ -161,6 +175,8 @@ def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limi
     if not files:
         raise FileNotFoundError(f"{data_dir}: no episodes listed in manifest.jsonl")
     tag = f"c{COLLISION_CUT}n{spec.n_max}h{spec.history}k{spec.horizon}g{spec.grid}r{spec.grid_resolution}s{stride}e{len(files)}"
+    if spec.ego_extras:  # other ego features, other windows (the tag of a spec without them is unchanged)
+        tag += "x" + "-".join(spec.ego_extras)
     cache = data_dir / f"windows-{tag}.npz"
     if cache.is_file():
         with np.load(cache) as z:

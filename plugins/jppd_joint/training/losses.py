@@ -35,6 +35,7 @@ class LossWeights:
     lambda_clf: float = 0.1
     eta: float = 0.01
     robot_mask_rate: float = 0.15  # share of samples trained as a pure predictor (robot row absent)
+    ego_velocity_dropout: float = 0.0  # share of samples whose robot velocity input is zeroed (the copycat shortcut)
     occ_queries: int = 48  # occupancy queries per sample
 
 
@@ -68,6 +69,12 @@ def joint_loss(model: JointModel, batch: dict[str, torch.Tensor], sigma: float, 
     robot_valid = torch.rand(b, generator=generator) >= weights.robot_mask_rate
     if cfg.role != "joint":  # BLADE stages: the predictor never sees a robot, the planner always does
         robot_valid = torch.full((b,), cfg.role == "planner")
+    if weights.ego_velocity_dropout > 0:  # drawn only when asked: default training stays bit-identical
+        # without its own velocity the model must read where to go from the scene, not copy its motion
+        drop = torch.rand(b, generator=generator) < weights.ego_velocity_dropout
+        ego = batch["ego"].clone()
+        ego[drop, :2] = 0.0
+        batch = {**batch, "ego": ego}
     enc = model.net.encode(batch, robot_valid)
     mask = batch["loss_mask"].float() * enc.valid[..., None].float()
     if cfg.role == "planner":
