@@ -79,7 +79,7 @@ def test_a_stalled_robot_with_no_way_forward_backs_off():
     teacher.attach(type("L", (), {"world": world})())
     teacher._plan_route(world)
     # nothing can move the robot forward: every rollout ends where it starts
-    teacher._score = lambda w, name: (5.0, teacher._route(w.robot_position), True)  # type: ignore[method-assign]
+    teacher._score = lambda w, name, prefix=None: (5.0, teacher._route(w.robot_position), True)  # type: ignore[method-assign]
     teacher._stalled_s = teacher.rollout.stall_s
     here = teacher._route(world.robot_position)
     assert teacher.deliberate(world) == "back_off" and teacher._deadlocks == 1
@@ -87,7 +87,7 @@ def test_a_stalled_robot_with_no_way_forward_backs_off():
     # held until a rollout gets past the point of the deadlock
     teacher._stalled_s = 0.0
     assert teacher.deliberate(world) == "back_off"
-    teacher._score = lambda w, name: (1.0, here - 2.0, name == "route")  # type: ignore[method-assign]
+    teacher._score = lambda w, name, prefix=None: (1.0, here - 2.0, name == "route")  # type: ignore[method-assign]
     assert teacher.deliberate(world) == "route" and teacher._back_spot is None
 
 
@@ -109,7 +109,7 @@ def test_progress_that_ends_in_a_collision_is_no_way_out():
     world, teacher = _stalled_teacher()
     here = teacher._route(world.robot_position)
     # only a colliding rollout gets on (into the cart); the safe ones stand
-    teacher._score = lambda w, name: ((50.0, here - 2.0, False) if name == "route"  # type: ignore[method-assign]
+    teacher._score = lambda w, name, prefix=None: ((50.0, here - 2.0, False) if name == "route"  # type: ignore[method-assign]
                                       else (5.0, here, True))
     assert teacher.deliberate(world) == "back_off" and teacher._deadlocks == 1
 
@@ -117,7 +117,7 @@ def test_progress_that_ends_in_a_collision_is_no_way_out():
 def test_a_robot_getting_nowhere_for_deadlock_s_backs_off_whatever_the_rollouts_promise():
     world, teacher = _stalled_teacher()
     here = teacher._route(world.robot_position)
-    teacher._score = lambda w, name: (1.0, here - 1.0, True)  # type: ignore[method-assign]
+    teacher._score = lambda w, name, prefix=None: (1.0, here - 1.0, True)  # type: ignore[method-assign]
     teacher._no_progress_s = teacher.rollout.deadlock_s - 0.5
     assert teacher.deliberate(world) != "back_off"  # the rollouts' way forward is tried first
     teacher._no_progress_s = teacher.rollout.deadlock_s
@@ -161,6 +161,13 @@ def test_the_back_off_follows_the_route_around_the_trolley_not_through_it():
 def test_a_back_off_whose_rollout_collides_stands_instead():
     world, teacher = _stalled_teacher()
     here = teacher._route(world.robot_position)
-    teacher._score = lambda w, name: ((90.0, here + 1.0, False) if name == "back_off"  # type: ignore[method-assign]
+    teacher._score = lambda w, name, prefix=None: ((90.0, here + 1.0, False) if name == "back_off"  # type: ignore[method-assign]
                                       else (5.0, here, True))
     assert teacher.deliberate(world) == "stand" and teacher._back_spot is not None
+
+
+def test_the_chosen_rollout_is_followed_exactly_and_offered_again_as_its_continuation():
+    loop, teacher = _loop("corridor_bottleneck", ["episode.time_limit=14"])
+    loop.run(1006)  # meets the oncoming walkers at the trolley gap from about 5 s
+    assert teacher.deliberations > 3 and teacher.continued > 0
+    assert teacher.replay_misses == 0  # every followed step was where its rollout said (to 1e-6 m)

@@ -58,7 +58,9 @@ from .expert import ExpertParams, PrivilegedExpert, static_clearance
 
 STRATEGIES = ("cautious", "assertive", "route", "pass", "mpc_cv", "yield", "back_off", "stand")
 WAITING = ("yield",)
-EXPENSIVE = ("mpc_cv",)  # tried only when no cheap strategy is safe and gets ``good_progress`` on  # left out once the robot has stood too long near people
+EXPENSIVE = ("mpc_cv",)  # tried only when no cheap strategy is safe and gets ``good_progress`` on
+REPLAY_TOLERANCE = 1e-6  # [m] a followed rollout is left once the robot is this far from it
+Step = tuple[np.ndarray, float, np.ndarray]  # world velocity (2,) [m/s], yaw rate [rad/s], robot position before (2,) [m]
 
 
 
@@ -175,7 +177,12 @@ class RolloutExpert(PrivilegedExpert):
         self._back_arc = 0.0  # [m] route distance to the goal of the back-off point
         self._held_s = 0.0
         self.deliberations = 0
+        self.continued = 0  # deliberations that kept the plan being followed
+        self.replay_misses = 0  # followed rollouts the world departed from
         self.deliberation_s = 0.0  # [s] wall time spent in rollouts
+        self._plan_steps: list[Step] | None = None  # the chosen rollout's steps, followed exactly
+        self._plan_at = 0
+        self._recorded: list[Step] = []  # the steps of the last rollout scored
         self.counts = {s: 0 for s in STRATEGIES}
 
     # ----------------------------------------------------------------------- strategies
@@ -345,17 +352,27 @@ class RolloutExpert(PrivilegedExpert):
         return frame.vectors_to_world(np.array([cmd.vx, cmd.vy])), float(cmd.yaw_rate)
 
     # ------------------------------------------------------------------------- rollouts
-    def _score(self, world: Any, name: str) -> tuple[float, float]:
-        """Play strategy ``name`` for ``horizon`` cycles on ``world`` (which it changes).
+    def _score(self, world: Any, name: str, prefix: list[Step] | None = None) -> tuple[float, float, bool]:
+        """Play strategy ``name`` for ``horizon`` cycles on ``world`` (which it changes); with
+        ``prefix``, its commands first and then a fresh ``name`` (the continuation of a plan).
 
-        Returns (score [m], the robot's route distance left at the end [m], no collision)."""
+        Returns (score [m], the robot's route distance left at the end [m], no collision); the
+        steps taken are left in ``self._recorded``."""
         rp = self.rollout
-        control = self._controller(name, world)
+        prefix = prefix or []
+        control = None if prefix else self._controller(name, world)
         penalty = 0.0
         long = self._stalled() or self._back_spot is not None
         left_cycles = int((world.time_limit - world.time) / self.context.control_period + 1e-9)
-        for _ in range(max(0, min(rp.stall_horizon if long else rp.horizon, left_cycles))):
-            v, yaw_rate = control(world)
+        self._recorded: list[Step] = []
+        for k in range(max(0, min(rp.stall_horizon if long else rp.horizon, left_cycles))):
+            at = world.robot_position.copy()
+            if k < len(prefix):
+                v, yaw_rate = prefix[k][0], prefix[k][1]
+            else:
+                control = control or self._controller(name, world)
+                v, yaw_rate = control(world)
+            self._recorded.append((v, yaw_rate, at))
             facts = world.step(v, yaw_rate)
             clear = facts["min_clearance"]
             hit_part = bool(clear.size and float(np.min(clear)) < 0.0)
@@ -390,12 +407,27 @@ class RolloutExpert(PrivilegedExpert):
         return total
 
     def deliberate(self, world: Any) -> str:
-        """Try every allowed strategy from the current state; returns the best one's name."""
+        """Try every allowed strategy from the current state; returns the best one's name and
+        keeps the steps of its rollout (``_plan_steps``) to be followed exactly."""
         t0 = time.perf_counter()
+        self._plans: dict[str, list[Step]] = {}
         try:
-            return self._deliberate(world)
+            key = self._deliberate(world)
         finally:
             self.deliberation_s += time.perf_counter() - t0
+        self._plan_steps, self._plan_at = self._plans.get(key), 0
+        if key == "continue":
+            self.continued += 1
+            return self._strategy
+        return key
+
+    def _try(self, world: Any, snap: Any, key: str, name: str, out: tuple[dict, dict, dict],
+             prefix: list[Step] | None = None) -> None:
+        """Score one candidate into ``out`` = (scores, left, safe), keep its steps, restore."""
+        scores, left, safe = out
+        scores[key], left[key], safe[key] = self._score(world, name, prefix)
+        self._plans[key] = self._recorded
+        world.restore(snap)
 
     def _deliberate(self, world: Any) -> str:
         rp = self.rollout
@@ -406,22 +438,27 @@ class RolloutExpert(PrivilegedExpert):
             names = [s for s in STRATEGIES if (s not in WAITING or not stalled) and s != "back_off"]
         snap = world.snapshot()
         scores, left, safe = {}, {}, {}
+        out = (scores, left, safe)
         here = self._route(world.robot_position)
         try:
             for name in (n for n in names if n not in EXPENSIVE):
-                scores[name], left[name], safe[name] = self._score(world, name)
-                world.restore(snap)
+                self._try(world, snap, name, name, out)
+            # the plan being followed, continued: a fresh controller of the same strategy would
+            # not do what the chosen rollout promised (mpc_cv restarts cold, the experts replan)
+            rest = self._remaining()
+            if rest and self._strategy in names:
+                self._try(world, snap, "continue", self._strategy, out, rest)
             # the expensive strategies only where no cheap one is safe and gets on
             if not any(safe[n] and here - left[n] >= rp.good_progress for n in scores):
                 for name in (n for n in names if n in EXPENSIVE):
-                    scores[name], left[name], safe[name] = self._score(world, name)
-                    world.restore(snap)
+                    self._try(world, snap, name, name, out)
         finally:
             world.restore(snap)
         if not stalled:  # a stalled robot takes whatever moves it; else prefer steadiness
             scores["cautious"] = scores.get("cautious", math.inf) - rp.prefer_cautious
-            if self._strategy in scores:  # hysteresis: a steady strategy gives a steady command
-                scores[self._strategy] -= rp.switch_margin
+            incumbent = "continue" if "continue" in scores else self._strategy
+            if incumbent in scores:  # hysteresis: a steady strategy gives a steady command
+                scores[incumbent] -= rp.switch_margin
         self.deliberations += 1
         best = min(scores, key=scores.get)
         if self._back_spot is not None:  # hold the back-off spot until a way forward shows
@@ -449,6 +486,7 @@ class RolloutExpert(PrivilegedExpert):
         snap = world.snapshot()
         try:
             _, _, safe = self._score(world, "back_off")
+            self._plans["back_off"] = self._recorded
         finally:
             world.restore(snap)
         return "back_off" if safe else "stand"
@@ -460,6 +498,26 @@ class RolloutExpert(PrivilegedExpert):
         self._goal_tolerance = float(sc.episode.goal_tolerance)
         self._route = RouteCostToGo(world.static_map, world.robot_position, self._goal,
                                     self.context.robot.radius + 0.05, (0.0, 0.0, *sc.world.size))
+
+    def _remaining(self) -> list[Step]:
+        """The steps of the followed rollout not yet taken ([] when none is followed)."""
+        return [] if self._plan_steps is None else self._plan_steps[self._plan_at:]
+
+    def _next_step(self, world: Any) -> tuple[np.ndarray, float]:
+        """The chosen rollout's next command while the world is where that rollout was (it is
+        exact), else the strategy's controller (a robot pushed off its rollout, or past its end)."""
+        steps = self._plan_steps
+        # the loop passes the command through the planning frame and back: equal to ~1e-15 m
+        on_plan = steps is not None and self._plan_at < len(steps) and \
+            float(np.max(np.abs(steps[self._plan_at][2] - world.robot_position))) < REPLAY_TOLERANCE
+        if on_plan:
+            v, yaw_rate, _ = steps[self._plan_at]
+            self._plan_at += 1
+            return v, yaw_rate
+        if steps is not None and self._plan_at < len(steps):
+            self.replay_misses += 1  # the world left the rollout: not exact (a fault, noise)
+        self._plan_steps = None
+        return self._control(world)
 
     def _track_progress(self, world: Any, near: bool, dt: float) -> None:
         """The no-progress clock [s]: time near people since the robot last got ``progress_step``
@@ -498,12 +556,12 @@ class RolloutExpert(PrivilegedExpert):
             if near or self._back_spot is not None:
                 self._strategy = self.deliberate(world)
             else:
-                self._strategy = "cautious"
+                self._strategy, self._plan_steps = "cautious", None
             self._control = self._controller(self._strategy, world)
             self._left = self.rollout.commit_cycles
             self.counts[self._strategy] += 1
         self._left -= 1
-        v_world, yaw_rate = self._control(world)
+        v_world, yaw_rate = self._next_step(world)
         # The plan: the command held over the horizon (the data generator records the motion).
         frame = observation.frame
         v = frame.vectors_to_frame(v_world)
