@@ -171,3 +171,18 @@ def test_the_chosen_rollout_is_followed_exactly_and_offered_again_as_its_continu
     loop.run(1006)  # meets the oncoming walkers at the trolley gap from about 5 s
     assert teacher.deliberations > 3 and teacher.continued > 0
     assert teacher.replay_misses == 0  # every followed step was where its rollout said (to 1e-6 m)
+
+
+def test_rollouts_are_spent_where_the_batched_expert_stalls_only():
+    world, teacher = _stalled_teacher()
+    teacher._stalled_s = 0.0
+    route = teacher._route
+    # the corridor's narrowings are beside the trolley (x 7.0-8.4) and the bin (x 13.0), nowhere else
+    xs = np.array([route.point_at(a)[0] for a in teacher._narrow_arcs])
+    assert len(xs) and np.all(((xs > 6.5) & (xs < 8.9)) | ((xs > 12.3) & (xs < 13.7)))
+    assert not teacher._needs_look(world, near=False)
+    assert teacher._needs_look(world, near=True)  # at rest at the start, someone near
+    fast = type("W", (), {"robot_velocity": np.array([1.0, 0.0]), "robot_position": np.array([3.0, 1.0])})()
+    assert not teacher._needs_look(fast, near=True)  # moving freely, no narrowing within 3 m
+    fast.robot_position = np.array([5.0, 1.0])
+    assert teacher._needs_look(fast, near=True)  # the trolley gap 2 m ahead

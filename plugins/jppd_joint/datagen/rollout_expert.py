@@ -97,7 +97,27 @@ class RolloutParams:
     good_progress: float = 1.0  # [m] route progress over a rollout that makes the expensive strategies unnecessary
     mpc_every: int = 3  # [cycles] the mpc_cv strategy re-solves this often and follows its plan between
     prefer_cautious: float = 0.05  # [m] ties go to the batched expert (smoother data)
+    # rollouts only where the batched expert stalls: near people and slow, a narrowing ahead, a
+    # rollout's plan being followed, or a back-off (elsewhere the batched expert does well, cheaply)
+    slow_fraction: float = 0.6  # [-] of the speed limit, below which the robot counts as slowed
+    narrow_width: float = 1.4  # [m] free width across the route under which it is a narrowing
+    # (the 1.8 m corridor is not one; its 1.05 m trolley gap and the bin's 1.2 m are)
+    narrow_lookahead: float = 3.0  # [m] along the route
     switch_margin: float = 0.3  # [m] a new strategy must beat the current one by this much
+
+
+def passage_width(points: np.ndarray, normals: np.ndarray, static_map: Any, reach: float = 2.0,
+                  step: float = 0.05) -> np.ndarray:
+    """(P,) [m] free width across each of ``points`` (P, 2) along its unit ``normals`` (P, 2): the
+    distance to the first wall or prop on either side (each side at most ``reach``), summed."""
+    d = np.arange(step, reach + 1e-9, step)  # (D,)
+    total = np.zeros(len(points))
+    for side in (1.0, -1.0):
+        probe = points[:, None] + side * d[None, :, None] * normals[:, None]  # (P, D, 2)
+        blocked = static_clearance(probe.reshape(-1, 2), static_map.edges, static_map.discs).reshape(probe.shape[:2]) < step
+        first = np.where(blocked.any(1), blocked.argmax(1), len(d) - 1)
+        total += d[first]
+    return total
 
 
 class RouteCostToGo:
@@ -139,7 +159,11 @@ class RouteCostToGo:
 
     def behind(self, p: np.ndarray, distance: float) -> np.ndarray:
         """The route point ``distance`` back toward the start from ``p``'s closest route point."""
-        along = self.arc_to_goal(p) + distance
+        return self.point_at(self.arc_to_goal(p) + distance)
+
+    def point_at(self, along: float) -> np.ndarray:
+        """(2,) the route point ``along`` [m] from the goal (the start beyond the route's length)."""
+        along = max(float(along), 0.0)
         j = int(np.searchsorted(-self.to_goal, -along))  # first vertex at most ``along`` from the goal
         if j == 0:
             return self.vertices[0].copy()
@@ -498,6 +522,13 @@ class RolloutExpert(PrivilegedExpert):
         self._goal_tolerance = float(sc.episode.goal_tolerance)
         self._route = RouteCostToGo(world.static_map, world.robot_position, self._goal,
                                     self.context.robot.radius + 0.05, (0.0, 0.0, *sc.world.size))
+        # route arcs [m from the goal] in a narrowing, sampled every 0.2 m
+        arcs = np.arange(0.0, float(self._route.to_goal[0]) + 0.2, 0.2)
+        pts = np.stack([self._route.point_at(a) for a in arcs])
+        tangent = np.stack([self._route.point_at(a - 0.1) - self._route.point_at(a + 0.1) for a in arcs])
+        normal = np.stack([-tangent[:, 1], tangent[:, 0]], 1) / np.maximum(np.linalg.norm(tangent, axis=1), 1e-9)[:, None]
+        width = passage_width(pts, normal, world.static_map)
+        self._narrow_arcs = arcs[width < self.rollout.narrow_width]
 
     def _remaining(self) -> list[Step]:
         """The steps of the followed rollout not yet taken ([] when none is followed)."""
@@ -532,6 +563,21 @@ class RolloutExpert(PrivilegedExpert):
         """Standing, or getting nowhere, near people for ``stall_s``."""
         return max(self._stalled_s, self._no_progress_s) >= self.rollout.stall_s
 
+    def _needs_look(self, world: Any, near: bool) -> bool:
+        """Deliberate now? (see ``slow_fraction``)."""
+        if self._back_spot is not None:
+            return True
+        if not near:
+            return False
+        if self._strategy != "cautious":
+            return True
+        rp = self.rollout
+        if float(np.linalg.norm(world.robot_velocity)) < rp.slow_fraction * self.context.robot.max_speed:
+            return True
+        arc = self._route.arc_to_goal(world.robot_position)  # decreasing toward the goal
+        ahead = (self._narrow_arcs <= arc + 0.5) & (self._narrow_arcs >= arc - rp.narrow_lookahead)
+        return bool(np.any(ahead))
+
     def _in_conflict(self, world: Any) -> bool:
         act = world.active & ~world.left
         if not np.any(act):
@@ -553,7 +599,7 @@ class RolloutExpert(PrivilegedExpert):
         self._track_progress(world, near, dt)
         self._held_s = self._held_s + dt if self._back_spot is not None else 0.0
         if self._left <= 0:
-            if near or self._back_spot is not None:
+            if self._needs_look(world, near):
                 self._strategy = self.deliberate(world)
             else:
                 self._strategy, self._plan_steps = "cautious", None
