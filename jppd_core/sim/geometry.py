@@ -138,12 +138,21 @@ def points_in_polygon(p: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 
 def closest_approach(d0: np.ndarray, dv: np.ndarray, h: float) -> np.ndarray:
-    """Minimum over tau in [0, h] of ||d0 + dv * tau|| for relative positions/velocities (..., 2)."""
-    vv = np.sum(dv * dv, axis=-1)
+    """Minimum over tau in [0, h] of ||d0 + dv * tau|| for relative positions/velocities (..., 2).
+
+    The sums and the norm over the last axis are written out on x / y (a sum of two terms is the
+    same operation either way).
+    """
+    d0 = np.asarray(d0, dtype=np.float64)
+    dv = np.asarray(dv, dtype=np.float64)
+    d0x, d0y, dvx, dvy = d0[..., 0], d0[..., 1], dv[..., 0], dv[..., 1]
+    vv = dvx * dvx + dvy * dvy
     with np.errstate(divide="ignore", invalid="ignore"):
-        tau = np.where(vv > 0, -np.sum(d0 * dv, axis=-1) / vv, 0.0)
+        tau = np.where(vv > 0, -(d0x * dvx + d0y * dvy) / vv, 0.0)
     tau = np.clip(tau, 0.0, h)
-    return np.linalg.norm(d0 + dv * tau[..., None], axis=-1)
+    ex = d0x + dvx * tau
+    ey = d0y + dvy * tau
+    return np.sqrt(ex * ex + ey * ey)
 
 
 def closest_static_point(p: np.ndarray, static_map: StaticMap) -> np.ndarray | None:

@@ -226,9 +226,14 @@ def _sight_clear(o: np.ndarray, v: np.ndarray, sg: np.ndarray, dc: np.ndarray) -
         ok = np.abs(denom) > _PARALLEL_EPS
         safe = np.where(ok, denom, 1.0)
         t = (wx * ey - wy * ex) / safe  # along the sight line
-        u = (wx * vy - wy * vx) / safe  # along the segment
-        blocked = ok & (t >= 0.0) & (t <= 1.0) & (u >= 0.0) & (u <= 1.0)
-        clear &= ~blocked.any(axis=0)
+        # Blocked: ok, t in [0, 1] and u in [0, 1]; u (along the segment) only for the (segment,
+        # sight line) pairs that pass the first two, with the same operations per pair.
+        cand = (ok & (t >= 0.0) & (t <= 1.0)).ravel().nonzero()[0]
+        if len(cand):
+            n_p = o.shape[0]
+            line = cand % n_p
+            u = (wx.ravel()[cand] * vy[line] - wy.ravel()[cand] * vx[line]) / safe.ravel()[cand]
+            clear[line[(u >= 0.0) & (u <= 1.0)]] = False
     if len(dc):
         cx, cy, cr = dc[:, 0, None], dc[:, 1, None], dc[:, 2, None]  # (D, 1)
         cmx = cx - ox  # (D, P)

@@ -108,24 +108,40 @@ def orca_velocities(
     if n == 0 or not act.any():
         return out
 
-    agents = np.flatnonzero(act)  # everyone who can be a neighbour
+    agents = act.nonzero()[0]  # everyone who can be a neighbour
     todo = act if rows is None else act & np.asarray(rows, dtype=bool).reshape(n)
-    if not todo.any():
+    rows_ = todo.nonzero()[0]
+    if not rows_.size:
         return out
-    rows_ = np.flatnonzero(todo)
     # Work only on the rows asked for; neighbours are drawn from active agents only.
-    pos_a, vel_a, rad_a = pos[agents], vel[agents], rad[agents]
+    perc_all = np.asarray(perceives, dtype=bool).reshape(n, n)
+    resp_all = np.asarray(responsibility, dtype=np.float64).reshape(n, n)
+    if agents.size == n:  # everyone active: the agents are the rows of the inputs themselves
+        pos_a, vel_a, rad_a, me = pos, vel, rad, rows_
+        perc, resp = perc_all[rows_], resp_all[rows_]
+    else:
+        pos_a, vel_a, rad_a = pos[agents], vel[agents], rad[agents]
+        me = np.searchsorted(agents, rows_)  # each row's own column among the agents
+        perc, resp = perc_all[rows_[:, None], agents], resp_all[rows_[:, None], agents]
     pref_r, vmax_r = pref[rows_], vmax[rows_]
-    perc = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows_, agents)]
-    resp = np.asarray(responsibility, dtype=np.float64).reshape(n, n)[np.ix_(rows_, agents)]
-    me = np.searchsorted(agents, rows_)  # each row's own column among the agents
 
     s_lines = _static_lines(pos[rows_], rad[rows_], vmax_r, segments, segment_visible, rows_, static_time_horizon, dt)
     a_lines = _agent_lines(pos_a, vel_a, rad_a, perc, resp, agents, me, time_horizon, dt, max_neighbours)
-    px, py, dx, dy, valid = (np.concatenate([s, a], axis=1) for s, a in zip(s_lines, a_lines))
-    n_static = s_lines[0].shape[1]
-
-    vx, vy = _solve_lp(px, py, dx, dy, valid, n_static, vmax_r, pref_r[:, 0], pref_r[:, 1])
+    n_static, n_agent = s_lines[0], a_lines[0]
+    # One (M, L) line array each, static lines in the leading columns, masked slots holding the
+    # finite unit line (0, 0) + t (1, 0); each part's valid slots lead its columns.
+    m, n_lines = rows_.size, n_static + n_agent
+    px, py, dy = np.zeros(m * n_lines), np.zeros(m * n_lines), np.zeros(m * n_lines)
+    dx = np.ones(m * n_lines)
+    valid = np.zeros(m * n_lines, dtype=bool)
+    for offset, part in ((0, s_lines), (n_static, a_lines)):
+        if part[0]:
+            at = part[1] * n_lines + (offset + part[2])
+            px[at], py[at], dx[at], dy[at] = part[3], part[4], part[5], part[6]
+            valid[at] = True
+    shape = (m, n_lines)
+    vx, vy = _solve_lp(px.reshape(shape), py.reshape(shape), dx.reshape(shape), dy.reshape(shape),
+                       valid.reshape(shape), n_static, vmax_r, pref_r[:, 0], pref_r[:, 1])
     vx, vy = _clip_speed(vx, vy, vmax_r)
     out[rows_, 0] = vx
     out[rows_, 1] = vy
@@ -133,6 +149,11 @@ def orca_velocities(
 
 
 # ------------------------------------------------------------------------------ constraints
+# The constraint builders return (C, row, column, px, py, dx, dy): C columns, and the row, column
+# and line of each valid slot (row-major); the other slots are masked.
+_NO_LINES = (0, np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0))
+
+
 def _agent_lines(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -144,99 +165,109 @@ def _agent_lines(
     time_horizon: float,
     dt: float,
     max_neighbours: int,
-) -> tuple[np.ndarray, ...]:
+) -> tuple:
     """ORCA half-planes of the nearest perceived neighbours, nearest first.
 
     Args: the A agents' pos, vel, rad and ids; perceives and resp (M, A) of the M rows computed;
     me (M,) each row's own index among the agents.
 
-    Returns px, py, dx, dy (M, K) and valid (M, K); the valid ones lead each row.
+    Returns K and the valid slots of (M, K) line arrays (see ``_NO_LINES``); the valid ones lead
+    each row. Only the valid pairs are computed (the operations per pair are the same whatever
+    else the arrays hold), and a branch none of them takes is not computed at all.
     """
     m = me.shape[0]
-    k_max = max(0, min(int(max_neighbours), pos.shape[0] - 1))
+    n_a = pos.shape[0]
+    k_max = max(0, min(int(max_neighbours), n_a - 1))
     cand = perceives.copy()
-    cand[np.arange(m), me] = False
+    cand.ravel()[np.arange(m) * n_a + me] = False
     if k_max == 0 or not cand.any():
-        z = np.zeros((m, 0))
-        return z, z, z, z, np.zeros((m, 0), dtype=bool)
-    pos_m, vel_m, rad_m, ids_m = pos[me], vel[me], rad[me], ids[me]
+        return _NO_LINES
+    pos_m = pos[me]
 
     relx_all = pos[None, :, 0] - pos_m[:, None, 0]
     rely_all = pos[None, :, 1] - pos_m[:, None, 1]
     # Non-candidates sort last (stable: ties by index), so they never displace a candidate.
     key = np.where(cand, relx_all * relx_all + rely_all * rely_all, np.inf)
-    order = np.argsort(key, axis=1, kind="stable")[:, :k_max]
-    at = np.arange(m)[:, None]  # row index for gathering along axis 1 (np.take_along_axis)
-    valid = cand[at, order]
+    order = key.argsort(axis=1, kind="stable")[:, :k_max]
+    valid = cand.ravel()[order + (np.arange(m) * n_a)[:, None]]
     k = int(valid.sum(axis=1).max())
     order, valid = order[:, :k], valid[:, :k]
+    ri, kj = valid.nonzero()  # the valid slots, row-major
+    j = order[valid]  # the neighbour in each
+    mi = me[ri]
 
-    # Masked slots get harmless stand-in geometry (far apart, at rest) so that nothing computed
-    # for them can be NaN; their results are discarded below anyway.
-    relx = np.where(valid, relx_all[at, order], 1.0e3)
-    rely = np.where(valid, rely_all[at, order], 0.0)
-    rvx = np.where(valid, vel_m[:, None, 0] - vel[order, 0], 0.0)
-    rvy = np.where(valid, vel_m[:, None, 1] - vel[order, 1], 0.0)
-    comb = np.where(valid, rad_m[:, None] + rad[order], 1.0)
-    share = np.where(valid, resp[at, order], 0.5)
-    below = ids_m[:, None] < ids[order]  # only breaks the tie of exactly coincident agents
+    vel_i = vel[mi]
+    rel = pos[j] - pos_m[ri]  # (V, 2) relPos
+    rv = vel_i - vel[j]  # relVel
+    comb = rad[mi] + rad[j]
+    share = resp.ravel()[ri * n_a + j]
+    relx, rely, rvx, rvy = rel[:, 0], rel[:, 1], rv[:, 0], rv[:, 1]
 
     dist_sq = relx * relx + rely * rely
     comb_sq = comb * comb
     inv_tau = 1.0 / time_horizon
     inv_dt = 1.0 / dt
     apart = dist_sq > comb_sq
+    all_apart = bool(apart.all())
 
     # No collision: w from the cut-off centre relPos / tau to the relative velocity.
-    wx = rvx - inv_tau * relx
-    wy = rvy - inv_tau * rely
+    w = rv - inv_tau * rel
+    wx, wy = w[:, 0], w[:, 1]
     w_sq = wx * wx + wy * wy
     dot1 = wx * relx + wy * rely
     on_cutoff = apart & (dot1 < 0.0) & (dot1 * dot1 > comb_sq * w_sq)
     w_len = np.sqrt(w_sq)
-    w_len_safe = np.where(on_cutoff, w_len, 1.0)
-    ux_c = wx / w_len_safe
-    uy_c = wy / w_len_safe
-    cut_dx, cut_dy = uy_c, -ux_c
-    cut_s = comb * inv_tau - w_len
 
-    leg = np.sqrt(np.where(apart, dist_sq - comb_sq, 0.0))
+    if all_apart:
+        leg = np.sqrt(dist_sq - comb_sq)
+        dist_sq_safe = dist_sq
+    else:
+        leg = np.sqrt(np.where(apart, dist_sq - comb_sq, 0.0))
+        dist_sq_safe = np.where(apart, dist_sq, 1.0)
     left = (relx * wy - rely * wx) > 0.0
-    dist_sq_safe = np.where(apart, dist_sq, 1.0)
-    left_dx = (relx * leg - rely * comb) / dist_sq_safe
-    left_dy = (relx * comb + rely * leg) / dist_sq_safe
-    right_dx = -((relx * leg + rely * comb) / dist_sq_safe)
-    right_dy = -((-relx * comb + rely * leg) / dist_sq_safe)
-    leg_dx = np.where(left, left_dx, right_dx)
-    leg_dy = np.where(left, left_dy, right_dy)
-    dot2 = rvx * leg_dx + rvy * leg_dy
-    leg_ux = dot2 * leg_dx - rvx
-    leg_uy = dot2 * leg_dy - rvy
+    xl, yc, xc, yl = relx * leg, rely * comb, relx * comb, rely * leg
+    # right_dy = -((-relx * comb + rely * leg) / dss): (-relx) * comb + rely * leg is yl - xc exactly
+    dx = np.where(left, (xl - yc) / dist_sq_safe, -((xl + yc) / dist_sq_safe))
+    dy = np.where(left, (xc + yl) / dist_sq_safe, -((yl - xc) / dist_sq_safe))
+    dot2 = rvx * dx + rvy * dy
+    ux = dot2 * dx - rvx
+    uy = dot2 * dy - rvy
 
-    # Collision: project on the cut-off circle of the decision period.
-    wcx = rvx - inv_dt * relx
-    wcy = rvy - inv_dt * rely
-    wc_len = np.sqrt(wcx * wcx + wcy * wcy)
-    has_w = wc_len > _TINY
-    wc_safe = np.where(has_w, wc_len, 1.0)
-    # With no direction of their own (relVel == relPos / dt) the agents separate along the
-    # line of centres; exactly coincident ones split along x by index, each the opposite way.
-    d_len = np.sqrt(dist_sq)
-    has_d = d_len > _TINY
-    d_safe = np.where(has_d, d_len, 1.0)
-    fb_x = np.where(has_d, -relx / d_safe, np.where(below, 1.0, -1.0))
-    fb_y = np.where(has_d, -rely / d_safe, 0.0)
-    col_ux_unit = np.where(has_w, wcx / wc_safe, fb_x)
-    col_uy_unit = np.where(has_w, wcy / wc_safe, fb_y)
-    col_s = comb * inv_dt - wc_len
+    if on_cutoff.any():
+        w_len_safe = np.where(on_cutoff, w_len, 1.0)
+        ux_c = wx / w_len_safe
+        uy_c = wy / w_len_safe
+        cut_s = comb * inv_tau - w_len
+        dx = np.where(on_cutoff, uy_c, dx)
+        dy = np.where(on_cutoff, -ux_c, dy)
+        ux = np.where(on_cutoff, cut_s * ux_c, ux)
+        uy = np.where(on_cutoff, cut_s * uy_c, uy)
 
-    dx = np.where(apart, np.where(on_cutoff, cut_dx, leg_dx), col_uy_unit)
-    dy = np.where(apart, np.where(on_cutoff, cut_dy, leg_dy), -col_ux_unit)
-    ux = np.where(apart, np.where(on_cutoff, cut_s * ux_c, leg_ux), col_s * col_ux_unit)
-    uy = np.where(apart, np.where(on_cutoff, cut_s * uy_c, leg_uy), col_s * col_uy_unit)
-    px = vel_m[:, None, 0] + share * ux
-    py = vel_m[:, None, 1] + share * uy
-    return _benign(px, py, dx, dy, valid)
+    if not all_apart:
+        # Collision: project on the cut-off circle of the decision period.
+        wcx = rvx - inv_dt * relx
+        wcy = rvy - inv_dt * rely
+        wc_len = np.sqrt(wcx * wcx + wcy * wcy)
+        has_w = wc_len > _TINY
+        wc_safe = np.where(has_w, wc_len, 1.0)
+        # With no direction of their own (relVel == relPos / dt) the agents separate along the
+        # line of centres; exactly coincident ones split along x by index, each the opposite way.
+        below = ids[mi] < ids[j]  # only breaks the tie of exactly coincident agents
+        d_len = np.sqrt(dist_sq)
+        has_d = d_len > _TINY
+        d_safe = np.where(has_d, d_len, 1.0)
+        fb_x = np.where(has_d, -relx / d_safe, np.where(below, 1.0, -1.0))
+        fb_y = np.where(has_d, -rely / d_safe, 0.0)
+        col_ux_unit = np.where(has_w, wcx / wc_safe, fb_x)
+        col_uy_unit = np.where(has_w, wcy / wc_safe, fb_y)
+        col_s = comb * inv_dt - wc_len
+        dx = np.where(apart, dx, col_uy_unit)
+        dy = np.where(apart, dy, -col_ux_unit)
+        ux = np.where(apart, ux, col_s * col_ux_unit)
+        uy = np.where(apart, uy, col_s * col_uy_unit)
+    px = vel_i[:, 0] + share * ux
+    py = vel_i[:, 1] + share * uy
+    return k, ri, kj, px, py, dx, dy
 
 
 def _static_lines(
@@ -248,52 +279,52 @@ def _static_lines(
     ids: np.ndarray,
     static_time_horizon: float,
     dt: float,
-) -> tuple[np.ndarray, ...]:
+) -> tuple:
     """One half-plane per visible segment that can bind within the speed disc, nearest first.
 
-    Returns px, py, dx, dy (M, Q) and valid (M, Q); the valid ones lead each row.
+    Returns Q and the valid slots of (M, Q) line arrays (see ``_NO_LINES``); the valid ones lead
+    each row.
     """
     m = pos.shape[0]
-    seg = np.zeros((0, 2, 2)) if segments is None else np.asarray(segments, dtype=np.float64)
-    seg = seg.reshape(-1, 2, 2)
+    if segments is None:
+        return _NO_LINES
+    seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
     n_seg = seg.shape[0]
     if n_seg == 0:
-        z = np.zeros((m, 0))
-        return z, z, z, z, np.zeros((m, 0), dtype=bool)
-    vis = (
-        np.ones((m, n_seg), dtype=bool)
-        if segment_visible is None
-        else np.asarray(segment_visible, dtype=bool).reshape(-1, n_seg)[ids]
-    )
+        return _NO_LINES
     ax, ay = seg[:, 0, 0], seg[:, 0, 1]
     abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
     ab_sq = abx * abx + aby * aby
-    ab_safe = np.where(ab_sq > 0.0, ab_sq, 1.0)
-    t = ((pos[:, None, 0] - ax) * abx + (pos[:, None, 1] - ay) * aby) / ab_safe
-    t = np.clip(np.where(ab_sq > 0.0, t, 0.0), 0.0, 1.0)
-    cx = (ax + t * abx) - pos[:, None, 0]
-    cy = (ay + t * aby) - pos[:, None, 1]
+    has_len = ab_sq > 0.0
+    ab_safe = np.where(has_len, ab_sq, 1.0)
+    px, py = pos[:, 0, None], pos[:, 1, None]
+    t = ((px - ax) * abx + (py - ay) * aby) / ab_safe
+    t = (t if has_len.all() else np.where(has_len, t, 0.0)).clip(0.0, 1.0)
+    cx = (ax + t * abx) - px
+    cy = (ay + t * aby) - py
     d = np.sqrt(cx * cx + cy * cy)
     gap = d - rad[:, None]
     bound = np.where(gap > 0.0, gap / static_time_horizon, gap / dt)
     # A half-plane that misses the open speed disc never binds; an agent centred exactly on
     # a segment has no side to be pushed to and keeps none.
-    valid = vis & (d > _TINY) & (bound < vmax[:, None])
+    valid = (d > _TINY) & (bound < vmax[:, None])
+    if segment_visible is not None:
+        valid &= np.asarray(segment_visible, dtype=bool).reshape(-1, n_seg)[ids]
     if not valid.any():
-        z = np.zeros((m, 0))
-        return z, z, z, z, np.zeros((m, 0), dtype=bool)
-    order = np.argsort(np.where(valid, d, np.inf), axis=1, kind="stable")
-    at = np.arange(m)[:, None]  # row index for gathering along axis 1 (np.take_along_axis)
-    valid = valid[at, order]
+        return _NO_LINES
+    order = np.where(valid, d, np.inf).argsort(axis=1, kind="stable")
+    flat = order + (np.arange(m) * n_seg)[:, None]
+    valid = valid.ravel()[flat]
     q = int(valid.sum(axis=1).max())
-    order, valid = order[:, :q], valid[:, :q]
-    d = d[at, order]
-    d_safe = np.where(valid, d, 1.0)
-    nx = cx[at, order] / d_safe
-    ny = cy[at, order] / d_safe
-    b = bound[at, order]
+    flat, valid = flat[:, :q], valid[:, :q]
+    ri, qj = valid.nonzero()
+    at = flat[valid]
+    d = d.ravel()[at]
+    nx = cx.ravel()[at] / d
+    ny = cy.ravel()[at] / d
+    b = bound.ravel()[at]
     # Valid side of an RVO2 line is left of its direction: direction (-n_y, n_x), point b n.
-    return _benign(b * nx, b * ny, -ny, nx, valid)
+    return q, ri, qj, b * nx, b * ny, -ny, nx
 
 
 def _benign(px, py, dx, dy, valid) -> tuple[np.ndarray, ...]:
@@ -331,9 +362,8 @@ def _solve_lp(
     Returns:
         vx, vy: (M,) the LP solution per row.
     """
-    rows = np.ones(px.shape[0], dtype=bool)
-    rx, ry, fail = _lp2(px, py, dx, dy, valid, radius, optx, opty, False, rows)
-    bad = np.flatnonzero(fail < px.shape[1])
+    rx, ry, fail = _lp2(px, py, dx, dy, valid, radius, optx, opty, False, None)
+    bad = (fail < px.shape[1]).nonzero()[0]
     if bad.size:
         # Only the infeasible rows go on; every row's arithmetic is its own either way.
         sub = [a[bad] for a in (px, py, dx, dy, valid)]
@@ -341,6 +371,16 @@ def _solve_lp(
         rx, ry = rx.copy(), ry.copy()
         rx[bad], ry[bad] = bx, by
     return rx, ry
+
+
+_LOWER: dict[int, np.ndarray] = {}  # n -> (1, n, n) bool, strictly lower triangle
+
+
+def _strictly_lower(n: int) -> np.ndarray:
+    tri = _LOWER.get(n)
+    if tri is None:
+        tri = _LOWER.setdefault(n, np.tri(n, n, -1, dtype=bool)[None])
+    return tri
 
 
 def _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt):
@@ -361,17 +401,21 @@ def _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt):
     t_left = -dot - sq
     t_right = -dot + sq
     # [row, k, m]: line m bounding line k; only m < k counts.
-    denom = dx[:, :, None] * dy[:, None, :] - dy[:, :, None] * dx[:, None, :]
-    numer = (dx[:, None, :] * (py[:, :, None] - py[:, None, :])
-             - dy[:, None, :] * (px[:, :, None] - px[:, None, :]))
-    before = valid[:, None, :] & np.tri(n_lines, n_lines, -1, dtype=bool)[None]
+    dxk, dyk, dxm, dym = dx[:, :, None], dy[:, :, None], dx[:, None, :], dy[:, None, :]
+    denom = dxk * dym - dyk * dxm
+    numer = dxm * (py[:, :, None] - py[:, None, :]) - dym * (px[:, :, None] - px[:, None, :])
+    before = valid[:, None, :] & _strictly_lower(n_lines)
     par = np.abs(denom) <= _PARALLEL_EPS
-    ok &= ~np.any(before & par & (numer < 0.0), axis=2)
+    before_par = before & par
+    if before_par.any():
+        ok &= ~np.logical_or.reduce(before_par & (numer < 0.0), axis=2)
     t = numer / np.where(par, 1.0, denom)
     bounding = before & ~par
     bounds_right = denom >= 0.0
-    t_right = np.minimum(t_right, np.where(bounding & bounds_right, t, np.inf).min(axis=2, initial=np.inf))
-    t_left = np.maximum(t_left, np.where(bounding & ~bounds_right, t, -np.inf).max(axis=2, initial=-np.inf))
+    right_t = np.where(bounding & bounds_right, t, np.inf)
+    left_t = np.where(bounding & ~bounds_right, t, -np.inf)
+    t_right = np.minimum(t_right, np.minimum.reduce(right_t, axis=2, initial=np.inf))
+    t_left = np.maximum(t_left, np.maximum.reduce(left_t, axis=2, initial=-np.inf))
     ok &= ~(t_left > t_right)
     if direction_opt:
         t = np.where(optx[:, None] * dx + opty[:, None] * dy > 0.0, t_right, t_left)
@@ -382,7 +426,7 @@ def _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt):
 
 
 def _lp2(px, py, dx, dy, valid, radius, optx, opty, direction_opt, rows):
-    """RVO2 linearProgram2 for the rows in ``rows``.
+    """RVO2 linearProgram2 for the rows in ``rows`` (None: every row).
 
     The result only changes at a violated line, so instead of visiting every line each row
     jumps to its next violated one; the Python loop runs once per violation of the worst row.
@@ -395,33 +439,48 @@ def _lp2(px, py, dx, dy, valid, radius, optx, opty, direction_opt, rows):
     else:
         o_sq = optx * optx + opty * opty
         too_fast = o_sq > radius * radius
-        norm = np.where(too_fast, np.sqrt(o_sq), 1.0)
-        rx = np.where(too_fast, (optx / norm) * radius, optx)
-        ry = np.where(too_fast, (opty / norm) * radius, opty)
+        if too_fast.any():
+            norm = np.where(too_fast, np.sqrt(o_sq), 1.0)
+            rx = np.where(too_fast, (optx / norm) * radius, optx)
+            ry = np.where(too_fast, (opty / norm) * radius, opty)
+        else:
+            rx, ry = optx.copy(), opty.copy()
     fail = np.full(m, n_lines)
     if n_lines == 0:
         return rx, ry, fail
-    todo = valid & rows[:, None]  # lines each row has still to visit
+    todo = valid.copy() if rows is None else valid & rows[:, None]  # lines each row has still to visit
     cols = np.arange(n_lines)
-    at = np.arange(m)
+    first = np.arange(m) * n_lines  # flat index of each row's column 0
     lp1 = None
     while True:
         viol = todo & ((dx * (py - ry[:, None]) - dy * (px - rx[:, None])) > 0.0)
-        hit = viol.any(axis=1)
+        k = viol.argmax(axis=1)
+        at = first + k
+        hit = viol.ravel()[at]  # the first violated line, if any
         if not hit.any():
             return rx, ry, fail
-        k = np.argmax(viol, axis=1)
         if lp1 is None:
-            lp1 = _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt)
-        ok_k = lp1[0][at, k]
+            # A row without a violation now never gets one (its result stays), so LP1 is needed
+            # for the rows hit in this first pass only: row by row the same arithmetic.
+            hr = hit.nonzero()[0]
+            if hr.size < m:
+                sub = [a[hr] for a in (px, py, dx, dy, valid, radius, optx, opty)]
+                lp1 = [a.ravel() for a in _lp1_all(*sub, direction_opt)]
+                row_at = np.zeros(m, dtype=np.int64)  # a row's first column in the LP1 arrays
+                row_at[hr] = np.arange(hr.size) * n_lines
+            else:
+                lp1 = [a.ravel() for a in _lp1_all(px, py, dx, dy, valid, radius, optx, opty, direction_opt)]
+                row_at = first
+        at1 = row_at + k  # (rows not hit read some other row's line: masked by hit below)
+        ok_k = lp1[0][at1]
         upd = hit & ok_k
-        rx = np.where(upd, lp1[1][at, k], rx)
-        ry = np.where(upd, lp1[2][at, k], ry)
+        rx = np.where(upd, lp1[1][at1], rx)
+        ry = np.where(upd, lp1[2][at1], ry)
         bad = hit & ~ok_k
         fail = np.where(bad, k, fail)
-        # Lines up to k are done; a failed row stops (RVO2 returns at the first failure).
-        todo &= (cols[None, :] > k[:, None]) | ~hit[:, None]
-        todo &= ~bad[:, None]
+        # Lines up to k are done; a failed row stops (RVO2 returns at the first failure). A row
+        # without a violation keeps its result, so what is left of its lines does not matter.
+        todo &= cols > np.where(bad, n_lines, k)[:, None]
 
 
 def _lp3(px, py, dx, dy, valid, n_static, begin, radius, rx, ry):
@@ -434,17 +493,20 @@ def _lp3(px, py, dx, dy, valid, n_static, begin, radius, rx, ry):
     m, n_lines = px.shape
     s = n_static
     cols = np.arange(n_lines)
-    at = np.arange(m)
+    first = np.arange(m) * n_lines
     distance = np.zeros(m)
     todo = valid & (cols[None, :] >= begin[:, None])
     ex, ey, qx, qy = dx[:, s:], dy[:, s:], px[:, s:], py[:, s:]
+    flat = [a.ravel() for a in (px, py, dx, dy)]
+    static = [a[:, :s] for a in (px, py, dx, dy, valid)]
     while True:
         viol = todo & ((dx * (py - ry[:, None]) - dy * (px - rx[:, None])) > distance[:, None])
-        hit = viol.any(axis=1)
+        k = viol.argmax(axis=1)
+        at = first + k
+        hit = viol.ravel()[at]
         if not hit.any():
             return rx, ry
-        k = np.argmax(viol, axis=1)
-        pkx, pky, dkx, dky = px[at, k], py[at, k], dx[at, k], dy[at, k]
+        pkx, pky, dkx, dky = (a[at] for a in flat)
         # Project every agent line j < k onto line k (their intersection, bisector direction).
         det_kj = dkx[:, None] * ey - dky[:, None] * ex
         par = np.abs(det_kj) <= _PARALLEL_EPS
@@ -458,7 +520,7 @@ def _lp3(px, py, dx, dy, valid, n_static, begin, radius, rx, ry):
         g_len = np.sqrt(gx * gx + gy * gy)
         g_safe = np.where(keep & (g_len > 0.0), g_len, 1.0)
         proj = _benign(lpx, lpy, gx / g_safe, gy / g_safe, keep)
-        lines = [np.concatenate([a[:, :s], b], axis=1) for a, b in zip((px, py, dx, dy, valid), proj)]
+        lines = [np.concatenate([a, b], axis=1) for a, b in zip(static, proj)]
         nx, ny, fail = _lp2(*lines, radius, -dky, dkx, True, hit)
         # A failure here is floating-point noise (RVO2): keep the previous result.
         good = hit & (fail >= n_lines)

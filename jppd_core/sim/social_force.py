@@ -114,26 +114,26 @@ def social_force_velocities(
     if n == 0 or not act.any():
         return out
 
-    agents = np.flatnonzero(act)  # everyone who exerts a force
+    agents = act.nonzero()[0]  # everyone who exerts a force
     todo = act if rows is None else act & np.asarray(rows, dtype=bool).reshape(n)
-    if not todo.any():
+    rows = todo.nonzero()[0]
+    if not rows.size:
         return out
-    rows = np.flatnonzero(todo)
-    me = np.searchsorted(agents, rows)  # each row's own column among the agents
     pos_a, vel_a, rad_a, pref_a, vmax_a = pos[rows], vel[rows], rad[rows], pref[rows], vmax[rows]
-    perc_a = np.asarray(perceives, dtype=bool).reshape(n, n)[np.ix_(rows, agents)]
+    perc_all = np.asarray(perceives, dtype=bool).reshape(n, n)
+    if agents.size == n:  # everyone active: the agents are the rows of the inputs themselves
+        me, perc_a, pos_f, vel_f, rad_f = rows, perc_all[rows], pos, vel, rad
+    else:
+        me = np.searchsorted(agents, rows)  # each row's own column among the agents
+        perc_a, pos_f, vel_f, rad_f = perc_all[rows[:, None], agents], pos[agents], vel[agents], rad[agents]
 
     ax = (pref_a[:, 0] - vel_a[:, 0]) / p.relaxation_time
     ay = (pref_a[:, 1] - vel_a[:, 1]) / p.relaxation_time
-    fx, fy = _agent_forces(pos[agents], vel[agents], rad[agents], pref_a, perc_a, me, p)
+    fx, fy = _agent_forces(pos_f, vel_f, rad_f, pref_a, perc_a, me, p)
     ax, ay = ax + fx, ay + fy
     if segments is not None and len(segments):
         seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
-        vis = (
-            np.ones((rows.size, seg.shape[0]), dtype=bool)
-            if segment_visible is None
-            else np.asarray(segment_visible, dtype=bool).reshape(n, -1)[rows]
-        )
+        vis = None if segment_visible is None else np.asarray(segment_visible, dtype=bool).reshape(n, -1)[rows]
         wx, wy = _wall_forces(pos_a, rad_a, seg, vis, p)
         ax, ay = ax + wx, ay + wy
 
@@ -149,29 +149,35 @@ def _agent_forces(pos, vel, rad, pref, perceives, me, p: SocialForceParams):
     """Sum over perceived neighbours of the weighted elliptical repulsion; (M,), (M,) [m/s^2].
 
     pos, vel, rad: the A agents; pref (M, 2) and perceives (M, A) of the M rows computed, ``me``
-    (M,) each row's own index among the agents.
+    (M,) each row's own index among the agents. The terms are computed for the used pairs only
+    and summed over (M, A) rows that hold 0.0 elsewhere.
     """
     m = me.shape[0]
     a = pos.shape[0]
-    pos_m, vel_m, rad_m = pos[me], vel[me], rad[me]
+    pos_m = pos[me]
     rx = pos_m[:, None, 0] - pos[None, :, 0]  # from j to i
     ry = pos_m[:, None, 1] - pos[None, :, 1]
     dist = np.sqrt(rx * rx + ry * ry)
     use = perceives & (dist < p.cutoff)
-    use[np.arange(m), me] = False
+    use.ravel()[np.arange(m) * a + me] = False
     if not use.any():
         return np.zeros(m), np.zeros(m)
-    # Masked pairs get stand-in geometry (1 m apart, at rest) so nothing below turns NaN.
+    ri, j = use.nonzero()  # the pairs used, row-major
+    at = ri * a + j
+    mi = me[ri]
+    dist, rx, ry = dist.ravel()[at], rx.ravel()[at], ry.ravel()[at]
     has_dir = dist > _TINY
-    d_safe = np.where(has_dir, dist, 1.0)
-    # Exactly coincident agents split along x by index, each the opposite way.
-    idx = np.arange(a)
-    ex = np.where(use, np.where(has_dir, rx / d_safe, np.where(me[:, None] < idx[None, :], -1.0, 1.0)), 1.0)
-    ey = np.where(use & has_dir, ry / d_safe, 0.0)
-    gap = np.where(use, np.maximum(dist - (rad_m[:, None] + rad[None, :]), 0.0), 1.0)
+    if has_dir.all():
+        ex, ey = rx / dist, ry / dist
+    else:
+        d_safe = np.where(has_dir, dist, 1.0)
+        # Exactly coincident agents split along x by index, each the opposite way.
+        ex = np.where(has_dir, rx / d_safe, np.where(mi < j, -1.0, 1.0))
+        ey = np.where(has_dir, ry / d_safe, 0.0)
+    gap = np.maximum(dist - (rad[mi] + rad[j]), 0.0)
     gx, gy = gap * ex, gap * ey
-    yx = np.where(use, (vel[None, :, 0] - vel_m[:, None, 0]) * p.step_time, 0.0)
-    yy = np.where(use, (vel[None, :, 1] - vel_m[:, None, 1]) * p.step_time, 0.0)
+    y = (vel[j] - vel[mi]) * p.step_time
+    yx, yy = y[:, 0], y[:, 1]
 
     hx, hy = gx - yx, gy - yy
     h = np.sqrt(hx * hx + hy * hy)
@@ -180,51 +186,73 @@ def _agent_forces(pos, vel, rad, pref, perceives, me, p: SocialForceParams):
     # grad_g b = s / (4 b) (g/|g| + h/|h|); where that is 0/0 (touching, on the ridge of the
     # ellipse, at the tip of j's step) push straight apart.
     regular = (b > _TINY) & (h > _TINY) & (gap > _TINY)
-    h_safe = np.where(regular, h, 1.0)
-    b_safe = np.where(regular, b, 1.0)
-    k = s / (4.0 * b_safe)
-    grad_x = np.where(regular, k * (ex + hx / h_safe), ex)
-    grad_y = np.where(regular, k * (ey + hy / h_safe), ey)
+    if regular.all():
+        k = s / (4.0 * b)
+        grad_x = k * (ex + hx / h)
+        grad_y = k * (ey + hy / h)
+    else:
+        h_safe = np.where(regular, h, 1.0)
+        b_safe = np.where(regular, b, 1.0)
+        k = s / (4.0 * b_safe)
+        grad_x = np.where(regular, k * (ex + hx / h_safe), ex)
+        grad_y = np.where(regular, k * (ey + hy / h_safe), ey)
     g_norm = np.sqrt(grad_x * grad_x + grad_y * grad_y)
     over = g_norm > p.max_gradient
-    cap = np.where(over, p.max_gradient / np.where(over, g_norm, 1.0), 1.0)
-    grad_x, grad_y = grad_x * cap, grad_y * cap
+    if over.any():
+        cap = np.where(over, p.max_gradient / np.where(over, g_norm, 1.0), 1.0)
+        grad_x, grad_y = grad_x * cap, grad_y * cap
 
     # Anisotropy: cos of the angle between i's desired direction and the direction to j (-e).
     sp = np.sqrt(pref[:, 0] * pref[:, 0] + pref[:, 1] * pref[:, 1])
     moving = sp > _TINY
     sp_safe = np.where(moving, sp, 1.0)
-    cos_phi = -(ex * (pref[:, 0] / sp_safe)[:, None] + ey * (pref[:, 1] / sp_safe)[:, None])
+    cos_phi = -(ex * (pref[:, 0] / sp_safe)[ri] + ey * (pref[:, 1] / sp_safe)[ri])
     lam = p.anisotropy
-    weight = np.where(moving[:, None], lam + (1.0 - lam) * (1.0 + cos_phi) * 0.5, 1.0)
+    weight = np.where(moving[ri], lam + (1.0 - lam) * (1.0 + cos_phi) * 0.5, 1.0)
 
     mag = weight * (p.agent_strength / p.agent_range) * np.exp(-b / p.agent_range)
-    fx = np.where(use, mag * grad_x, 0.0)
-    fy = np.where(use, mag * grad_y, 0.0)
-    return fx.sum(axis=1), fy.sum(axis=1)
+    fx = np.zeros(m * a)
+    fy = np.zeros(m * a)
+    fx[at] = mag * grad_x
+    fy[at] = mag * grad_y
+    return fx.reshape(m, a).sum(axis=1), fy.reshape(m, a).sum(axis=1)
 
 
 def _wall_forces(pos, rad, seg, vis, p: SocialForceParams):
-    """Sum over visible segments within the cutoff of the exponential wall push; (M,), (M,)."""
+    """Sum over visible segments within the cutoff of the exponential wall push; (M,), (M,).
+
+    Computed for the (agent, segment) pairs used only, summed over (M, S) rows holding 0.0 elsewhere.
+    """
     ax, ay = seg[:, 0, 0], seg[:, 0, 1]
     abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
     ab_sq = abx * abx + aby * aby
-    ab_safe = np.where(ab_sq > 0.0, ab_sq, 1.0)
-    t = ((pos[:, None, 0] - ax) * abx + (pos[:, None, 1] - ay) * aby) / ab_safe
-    t = np.clip(np.where(ab_sq > 0.0, t, 0.0), 0.0, 1.0)
-    nx = pos[:, None, 0] - (ax + t * abx)  # from the closest point to the agent
-    ny = pos[:, None, 1] - (ay + t * aby)
+    has_len = ab_sq > 0.0
+    ab_safe = np.where(has_len, ab_sq, 1.0)
+    px, py = pos[:, 0, None], pos[:, 1, None]
+    t = ((px - ax) * abx + (py - ay) * aby) / ab_safe
+    t = (t if has_len.all() else np.where(has_len, t, 0.0)).clip(0.0, 1.0)
+    nx = px - (ax + t * abx)  # from the closest point to the agent
+    ny = py - (ay + t * aby)
     d = np.sqrt(nx * nx + ny * ny)
     # An agent centred exactly on a segment has no side to be pushed to.
-    use = vis & (d < p.cutoff) & (d > _TINY)
-    d_safe = np.where(use, d, 1.0)
+    use = (d < p.cutoff) & (d > _TINY)
+    if vis is not None:
+        use &= vis
+    m, n_seg = d.shape
+    if not use.any():
+        return np.zeros(m), np.zeros(m)
+    ri, _ = use.nonzero()
+    at = use.ravel().nonzero()[0]
+    d, nx, ny = d.ravel()[at], nx.ravel()[at], ny.ravel()[at]
     # The push saturates at contact (as the agent term does at b = 0), so a deep overlap cannot
     # overflow the exponential.
-    clearance = np.where(use, np.maximum(d - rad[:, None], 0.0), 1.0)
+    clearance = np.maximum(d - rad[ri], 0.0)
     mag = (p.wall_strength / p.wall_range) * np.exp(-clearance / p.wall_range)
-    fx = np.where(use, mag * (nx / d_safe), 0.0)
-    fy = np.where(use, mag * (ny / d_safe), 0.0)
-    return fx.sum(axis=1), fy.sum(axis=1)
+    fx = np.zeros(m * n_seg)
+    fy = np.zeros(m * n_seg)
+    fx[at] = mag * (nx / d)
+    fy[at] = mag * (ny / d)
+    return fx.reshape(m, n_seg).sum(axis=1), fy.reshape(m, n_seg).sum(axis=1)
 
 
 def _clip_speed(vx: np.ndarray, vy: np.ndarray, vmax: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

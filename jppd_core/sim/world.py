@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import math
+import pickle
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,8 +26,8 @@ from jppd_core import config
 from jppd_core.shortest_path import shortest_path_length
 from jppd_core.sim import lidar as lidar_model
 from jppd_core.sim.geometry import (
+    _point_segment_distance_xy,
     closest_approach,
-    point_segment_distance,
     swept_static_clearance,
     swept_static_clearances,
 )
@@ -147,7 +148,7 @@ class World:
         self._edges = self.static_map.all_segments()  # (S', 2, 2) walls and polygon edges
         # Scratch buffers of the batched body reads and writes (not part of a snapshot).
         self._batch_buffers = (pymunk.batch.Buffer(), pymunk.batch.Buffer())
-        self._state_cache: tuple[np.ndarray, np.ndarray] | None = None
+        self._state_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._ready = False
 
     # ------------------------------------------------------------------------------ lifecycle
@@ -205,6 +206,7 @@ class World:
             std = JITTER_MPS.get(self.specs.classes[i], 0.0)
             self.jitter[:, i] = std * stream(self.episode_seed, f"participant/{i}/jitter").standard_normal((cycles, 2))
         self.accel_limits = np.array([ACCEL_LIMIT_MPS2.get(c, np.inf) for c in self.specs.classes])
+        self._prepare_constants()
         self.decided_velocities = np.zeros((n, 2))
         self.robot_present = False
         self.robot_parked = robot_parked
@@ -246,6 +248,27 @@ class World:
         groups = np.asarray(sp.groups)
         self._mates = (groups[:, None] == groups[None, :]) & (groups >= 0)[:, None]  # (N, N)
         np.fill_diagonal(self._mates, False)
+
+    def _prepare_constants(self) -> None:
+        """What every decision step uses and nothing changes within an episode (row 0: the robot)."""
+        sp = self.specs
+        n = sp.count
+        self._radii1 = np.concatenate([[self.scenario.robot.radius], sp.radii])
+        self._padded1 = self._radii1 + PERSONAL_SPACE_M
+        self._reactive1 = np.concatenate([[False], sp.reactive])
+        self._max_speeds1 = np.concatenate([[0.0], sp.max_speeds])
+        self._yields = sp.yield_distance > 0
+        self._has_goal = self._goal_counts > 0
+        self._goals_flat = self._goals.reshape(-1, 2)  # row i's goal g at i * G + g
+        self._goal_row0 = np.arange(n) * self._goals.shape[1]
+        self._reach = GOAL_REACHED_M + sp.radii
+        self._pause_lo = np.ascontiguousarray(self._pauses[:, :, 0])
+        self._pause_hi = np.ascontiguousarray(self._pauses[:, :, 1])
+        self._any_pause = any(len(p) for p in self.specs.pauses)  # else only padding (never open)
+        self._any_corridor = bool(self._corridor.any())
+        self._any_mates = bool(self._mates.any())
+        self._limited = np.isfinite(self.accel_limits)
+        self._accel_cap = (self.accel_limits[self._limited] * self.dt)[:, None]
 
     def _build_space(self) -> None:
         space = pymunk.Space()
@@ -351,6 +374,8 @@ class World:
         self._batch_slots = np.flatnonzero(rows >= 0)  # positions in pymunk's order ...
         self._batch_rows = rows[self._batch_slots]  # ... and the rows they hold
         self._batch_count = len(rows)
+        self._batch_perm = np.empty(len(self._batch_rows), dtype=np.int64)  # row r sits at slot perm[r]
+        self._batch_perm[self._batch_rows] = self._batch_slots
         self._state_cache = None
 
     def _read_bodies(self) -> np.ndarray:
@@ -360,9 +385,7 @@ class World:
         buf.clear()
         pymunk.batch.get_space_bodies(self.space, _READ_FIELDS, buf)
         raw = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self._batch_count, _READ_STRIDE)
-        out = np.empty((len(self._batch_rows), _READ_STRIDE))
-        out[self._batch_rows] = raw[self._batch_slots]
-        return out
+        return raw[self._batch_perm]
 
     def _write_bodies(self, records: np.ndarray, fields: pymunk.batch.BodyFields, stride: int) -> None:
         """Set every body from ``records`` (1 + N, stride) in the layout of ``fields``; one call.
@@ -382,8 +405,14 @@ class World:
         and cached until a body is written or the space steps."""
         if self._state_cache is None:
             st = self._read_bodies()
-            self._state_cache = (st[:, _READ_COLS["POSITION"]], st[:, _READ_COLS["VELOCITY"]])
-        return self._state_cache
+            self._state_cache = (st[:, _READ_COLS["POSITION"]], st[:, _READ_COLS["VELOCITY"]], st)
+        return self._state_cache[:2]
+
+    def _body_read(self) -> np.ndarray:
+        """``_read_bodies()``, the cached read when no body was written or stepped since (read-only)."""
+        if self._state_cache is None:
+            self._body_state()
+        return self._state_cache[2]
 
     # ----------------------------------------------------------------------------- activity
     def _update_activity(self) -> None:
@@ -470,68 +499,76 @@ class World:
         sp = self.specs
         n = sp.count
         perceives = np.zeros((n + 1, n + 1), bool)
-        obs = np.flatnonzero(self.active & sp.reactive)  # observers (participant indices)
+        obs = (self.active & sp.reactive).nonzero()[0]  # observers (participant indices)
         if not len(obs):
             return perceives
-        present = np.concatenate([[self.robot_present], self.active])
+        present = np.empty(n + 1, bool)
+        present[0] = self.robot_present
+        present[1:] = self.active
         me = pos[obs + 1]  # (R, 2)
         ox = pos[None, :, 0] - me[:, 0, None]  # (R, N + 1) offsets to everyone
         oy = pos[None, :, 1] - me[:, 1, None]
         dist = np.sqrt(ox * ox + oy * oy)
-        edge = dist - radii[None, :] - radii[obs + 1][:, None]
-        in_range = present[None, :] & (dist - radii[None, :] <= sp.sensing_range[obs][:, None])
-        in_range[np.arange(len(obs)), obs + 1] = False
+        outer = dist - radii[None, :]
+        edge = outer - radii[obs + 1][:, None]
+        in_range = present[None, :] & (outer <= sp.sensing_range[obs][:, None])
+        in_range.ravel()[np.arange(len(obs)) * (n + 1) + (obs + 1)] = False
         in_range[:, 0] &= ~sp.inattentive[obs]
         # In view of where one walks or where one is about to turn (the next target), so a
-        # turn toward a new goal does not walk blindly into someone behind.
+        # turn toward a new goal does not walk blindly into someone behind (both headings in
+        # one (2, R, N + 1) pass).
         bearing = np.arctan2(oy, ox)
         half_fov = (sp.fov[obs] / 2)[:, None]
-        in_view = edge <= PROXIMITY_AWARENESS_M
-        for head in (self.headings[obs], self.target_headings[obs]):
-            ang = np.abs((bearing - head[:, None] + np.pi) % (2 * np.pi) - np.pi)
-            in_view |= ang <= half_fov
-        r_idx, cols = np.nonzero(in_range & in_view)
+        heads = np.stack([self.headings[obs], self.target_headings[obs]])[:, :, None]
+        ang = np.abs((bearing - heads + np.pi) % (2 * np.pi) - np.pi)
+        in_view = (edge <= PROXIMITY_AWARENESS_M) | (ang[0] <= half_fov) | (ang[1] <= half_fov)
+        r_idx, cols = (in_range & in_view).nonzero()
         if len(r_idx):
             seen = lidar_model.visible_pairs(me[r_idx], pos[cols], radii[cols], self._edges, self.static_map.discs)
             perceives[obs[r_idx[seen]] + 1, cols[seen]] = True
         return perceives
 
-    def _preferred_velocities(self, pos: np.ndarray, perceives: np.ndarray) -> np.ndarray:
-        """(N, 2) [m/s] what each reactive participant would like to do, from its schedule."""
+    def _preferred_velocities(self, pos: np.ndarray, perceives: np.ndarray, g: np.ndarray | None = None) -> np.ndarray:
+        """(N, 2) [m/s] what each reactive participant would like to do, from its schedule.
+
+        ``g`` (N, 2): the offsets to the current targets when already computed from ``pos``.
+        """
         sp = self.specs
         t = self.time
-        n = sp.count
-        rows = np.arange(n)
         p = pos[1:]
-        todo = self.active & sp.reactive & (self._goal_counts > 0)
-        reach = GOAL_REACHED_M + sp.radii
+        todo = self.active & sp.reactive & self._has_goal
+        reach = self._reach
         last = self._final
         while True:  # pass every target already reached (normally none, rarely more than one)
-            g = self._goals[rows, self.goal_index] - p
+            if g is None:
+                g = self._goals_flat[self._goal_row0 + self.goal_index] - p
             d = np.sqrt(g[:, 0] * g[:, 0] + g[:, 1] * g[:, 1])
             advance = todo & (self.goal_index < last) & (d < reach)
             if not advance.any():
                 break
             self.goal_index = self.goal_index + advance
+            g = None
         to_target = g
         final = self.goal_index == last
         arrived = todo & final & (d < reach)
         self.left |= arrived & self._leaves  # the others stop at their final goal
-        paused = np.any((self._pauses[:, :, 0] <= t) & (t < self._pauses[:, :, 1]), axis=1)
-        walking = todo & ~arrived & ~paused
+        walking = todo & ~arrived
+        if self._any_pause:  # (padding windows never open)
+            walking &= ~np.logical_or.reduce((self._pause_lo <= t) & (t < self._pause_hi), axis=1)
         speed = np.where(final & ~self._new_goal, np.minimum(sp.pref_speeds, d / 1.0), sp.pref_speeds)  # arrive gently
         direction = to_target / np.maximum(d, 1e-9)[:, None]
-        corridor = self._corridor & (d > 1.0)
-        if corridor.any():
+        corridor = self._corridor & (d > 1.0) if self._any_corridor else None
+        if corridor is not None and corridor.any():
             # Keep to the right: aim at a point beside the target (two-way corridor flow).
             right = np.stack([direction[:, 1], -direction[:, 0]], axis=1)
             aim = to_target + LANE_OFFSET_M * right
             aim_len = np.sqrt(aim[:, 0] * aim[:, 0] + aim[:, 1] * aim[:, 1])
             direction = np.where(corridor[:, None], aim / np.where(corridor, aim_len, 1.0)[:, None], direction)
-        mates = self._mates & perceives[1:, 1:]  # (N, N) perceived members of one's own group
-        k = mates.sum(axis=1)
-        grouped = k > 0
-        if grouped.any():
+        if self._any_mates:
+            mates = self._mates & perceives[1:, 1:]  # (N, N) perceived members of one's own group
+            k = mates.sum(axis=1)
+            grouped = k > 0
+        if self._any_mates and grouped.any():
             centre = np.where(mates[:, :, None], p[None, :, :], 0.0).sum(axis=1) / np.maximum(k, 1)[:, None]
             pull = centre - p
             pull_len = np.sqrt(pull[:, 0] * pull[:, 0] + pull[:, 1] * pull[:, 1])
@@ -539,7 +576,7 @@ class World:
             pulled_len = np.sqrt(pulled[:, 0] * pulled[:, 0] + pulled[:, 1] * pulled[:, 1])
             pulled = pulled / np.maximum(pulled_len, 1e-9)[:, None]
             direction = np.where(grouped[:, None], pulled, direction)
-        yielding = (sp.yield_distance > 0) & perceives[1:, 0]
+        yielding = self._yields & perceives[1:, 0]
         if yielding.any():
             off = pos[0][None, :] - p
             gap = np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]) - self.scenario.robot.radius - sp.radii
@@ -557,63 +594,80 @@ class World:
     def _decide_participants(self) -> None:
         """Once per control cycle: each reactive participant picks its velocity."""
         sp = self.specs
-        if not sp.count:
+        n = sp.count
+        if not n:
             return
         body_pos, body_vel = self._body_state()
+        active = self.active
+        inactive = ~active
         pos = body_pos.copy()
         vel = body_vel.copy()
-        vel[1:][~self.active] = 0.0
-        radii = np.concatenate([[self.scenario.robot.radius], sp.radii])
+        vel[1:][inactive] = 0.0
+        radii = self._radii1
         # People keep a little personal space: avoidance uses padded radii, physics the true ones
         # (ORCA puts velocities on the velocity-obstacle boundary, i.e. exactly grazing).
-        padded = radii + PERSONAL_SPACE_M
-        has_goal = self._goal_counts > 0
-        if has_goal.any():
-            g = self._goals[np.arange(sp.count), self.goal_index] - pos[1:]
-            self.target_headings = np.where(has_goal, np.arctan2(g[:, 1], g[:, 0]), self.target_headings)
+        padded = self._padded1
+        g = None  # offsets to the current targets, reused by the schedules
+        if self._goal_counts.any():
+            g = self._goals_flat[self._goal_row0 + self.goal_index] - pos[1:]
+            self.target_headings = np.where(self._has_goal, np.arctan2(g[:, 1], g[:, 0]), self.target_headings)
         v = vel[1:]
         speed = np.sqrt(v[:, 0] * v[:, 0] + v[:, 1] * v[:, 1])
         self.headings = np.where(speed > 0.05, np.arctan2(v[:, 1], v[:, 0]), self.target_headings)
         perceives = self._participant_perception(pos, vel, radii)
-        pref = self._preferred_velocities(pos, perceives)
-        moving = np.linalg.norm(pref, axis=1) > 0
+        pref = self._preferred_velocities(pos, perceives, g)
+        # (the norm of np.linalg.norm(pref, axis=1), written out: the same operations)
+        moving = np.sqrt(pref[:, 0] * pref[:, 0] + pref[:, 1] * pref[:, 1]) > 0
         # A small jitter from each participant's own schedule breaks symmetric deadlocks.
-        pref[moving] += self.jitter[self.cycle + self.scenario.episode.history_steps][moving]
-        pref = np.concatenate([np.zeros((1, 2)), pref])
-        reactive = np.concatenate([[False], sp.reactive])
-        responsibility = np.where(reactive[None, :] & perceives.T, 0.5, 1.0)
+        if moving.any():
+            pref[moving] += self.jitter[self.cycle + self.scenario.episode.history_steps][moving]
+        pref1 = np.empty((n + 1, 2))
+        pref1[0] = 0.0
+        pref1[1:] = pref
+        responsibility = np.where(self._reactive1[None, :] & perceives.T, 0.5, 1.0)
         # People expect a moving robot to do its half, as they do of each other; a robot that
         # stands still will not, so they go round it on their own.
-        robot_moving = float(np.linalg.norm(vel[0])) >= STANDING_SPEED
+        robot_moving = math.sqrt(vel[0].dot(vel[0])) >= STANDING_SPEED  # np.linalg.norm(vel[0])
         responsibility[:, 0] = ROBOT_RESPONSIBILITY if robot_moving else 1.0
-        responsibility[1:, 0][sp.yield_distance > 0] = 1.0  # yielding participants take the whole avoidance
-        max_speeds = np.concatenate([[0.0], sp.max_speeds])
-        act = np.concatenate([[False], self.active & sp.reactive & ~self.left])
+        responsibility[1:, 0][self._yields] = 1.0  # yielding participants take the whole avoidance
+        max_speeds = self._max_speeds1
+        staying = active & ~self.left
+        act = np.empty(n + 1, bool)
+        act[0] = False
+        act[1:] = staying & sp.reactive
         orca_rows = act & self._orca_rows
         sf_rows = act & self._sf_rows
         # Everyone present is a potential neighbour; the robot row is always in the set (the
         # twin hides it through ``perceives`` alone) so the twin takes the same arithmetic path.
-        present = np.concatenate([[True], self.active & ~self.left])
+        present = np.empty(n + 1, bool)
+        present[0] = True
+        present[1:] = staying
         new = vel.copy()
         pc = self.scenario.participants
         if orca_rows.any():
-            v = orca_velocities(pos, vel, padded, pref, max_speeds, perceives, responsibility,
+            v = orca_velocities(pos, vel, padded, pref1, max_speeds, perceives, responsibility,
                                 pc.time_horizon_s, self.dt, segments=self._segments,
                                 max_neighbours=pc.max_neighbours, active=present, rows=orca_rows)
             new[orca_rows] = v[orca_rows]
         if sf_rows.any():
-            v = social_force_velocities(pos, vel, padded, pref, max_speeds, perceives, self.dt,
+            v = social_force_velocities(pos, vel, padded, pref1, max_speeds, perceives, self.dt,
                                         segments=self._segments, active=present, rows=sf_rows)
             new[sf_rows] = v[sf_rows]
         decided = new[1:]
-        # Everyone's velocity changes are bounded by their class (carts and wheelchairs smoother).
-        limited = np.isfinite(self.accel_limits)
-        if limited.any():
-            dv = decided[limited] - vel[1:][limited]
-            cap = (self.accel_limits[limited] * self.dt)[:, None]
-            norm = np.linalg.norm(dv, axis=1, keepdims=True)
-            decided[limited] = vel[1:][limited] + dv * np.minimum(1.0, cap / np.maximum(norm, 1e-12))
-        decided[~self.active] = 0.0
+        # Everyone's velocity changes are bounded by their class (carts and wheelchairs smoother);
+        # the norm is np.linalg.norm(dv, axis=1) written out (the same operations).
+        limited = self._limited
+        if limited.all():
+            v1 = vel[1:]
+            dv = decided - v1
+            norm = np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1])[:, None]
+            decided = v1 + dv * np.minimum(1.0, self._accel_cap / np.maximum(norm, 1e-12))
+        elif limited.any():
+            v1 = vel[1:][limited]
+            dv = decided[limited] - v1
+            norm = np.sqrt(dv[:, 0] * dv[:, 0] + dv[:, 1] * dv[:, 1])[:, None]
+            decided[limited] = v1 + dv * np.minimum(1.0, self._accel_cap / np.maximum(norm, 1e-12))
+        decided[inactive] = 0.0
         self.decided_velocities = decided
 
     # ----------------------------------------------------------------------------------- step
@@ -641,20 +695,21 @@ class World:
         h = self.dt / self.substeps
         min_clear = np.full(n, np.inf)
         min_static = np.inf
-        forward = float(np.linalg.norm(out.velocity))
+        executed = np.asarray(out.velocity, dtype=np.float64).reshape(2)
+        forward = math.sqrt(executed.dot(executed))  # np.linalg.norm(out.velocity), the same operations
         sign = 1.0 if forward == 0 or float(out.velocity @ [math.cos(self.robot_heading), math.sin(self.robot_heading)]) >= 0 else -1.0
         present = self.robot_present
         unicycle = self.limits.kinematics == "unicycle"
         timed = self.recorded is not None or self.scripted is not None
         # What every substep writes: velocities of all bodies (the bodies nobody drives keep the
         # values read here: zero for the absent, whom nothing touches), spin of the robot.
-        start = self._read_bodies()
+        start = self._body_read()
         vcol, wcol, pcol = _PV_COLS["VELOCITY"], _PV_COLS["ANGULAR_VELOCITY"], _PV_COLS["POSITION"]
         template = np.empty((n + 1, _PV_STRIDE))
         template[:, pcol] = start[:, _READ_COLS["POSITION"]]
         template[:, vcol] = start[:, _READ_COLS["VELOCITY"]]
         template[:, wcol] = start[:, _READ_COLS["ANGULAR_VELOCITY"]]
-        driven = np.flatnonzero(self.active & ~self._timed)
+        driven = (self.active & ~self._timed).nonzero()[0]
         template[driven + 1, vcol] = self.decided_velocities[driven]
         if present:
             template[0, wcol] = out.yaw_rate
@@ -663,7 +718,7 @@ class World:
         else:
             template[0, vcol] = 0.0
             template[0, wcol] = 0.0
-        act = np.flatnonzero(self.active)
+        act = self.active.nonzero()[0]
         if timed:
             p_r, v_r, p_p, v_p = self._substeps_timed(template, start, present, unicycle, sign, forward, act, h)
         else:
@@ -711,18 +766,21 @@ class World:
         buf.set_float_buf(raw)  # stays attached: rows changed in place are written again
         pos = np.empty((self.substeps, len(template), 2)) if present else None
         v_r = np.empty((self.substeps, 2)) if present else None
+        pcol = _READ_COLS["POSITION"]
         for s in range(self.substeps):
             if present:
                 st = self._read_bodies() if s else start
-                pos[s] = st[:, _READ_COLS["POSITION"]]
+                pos[s] = st[:, pcol]
                 if unicycle:
                     a = float(st[0, _READ_COLS["ANGLE"]][0])
                     raw[robot_slot, vel0] = sign * forward * np.array([math.cos(a), math.sin(a)])
-                v_r[s] = raw[robot_slot, vel0]
+                    v_r[s] = raw[robot_slot, vel0]
             pymunk.batch.set_space_bodies(self.space, _VEL_FIELDS, buf)
             self.space.step(h)
         if not present:
             return None, None, None, None
+        if not unicycle:
+            v_r[:] = raw[robot_slot, vel0]  # written unchanged at every substep
         v_p = np.broadcast_to(rec[act + 1][:, _VEL_COLS["VELOCITY"]], (self.substeps, len(act), 2))
         return pos[:, 0], v_r, pos[:, act + 1], v_p
 
@@ -843,8 +901,11 @@ class World:
         if not len(act):
             return np.zeros(0, np.int64)
         radii = self.specs.radii
-        dist = np.linalg.norm(pos[act] - origin, axis=1)
-        cand = act[dist <= self.scenario.sensors.detection_range]
+        # (np.linalg.norm(pos[act] - origin, axis=1), written out: the same operations)
+        off = pos[act] - origin
+        dist = np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1])
+        near = dist <= self.scenario.sensors.detection_range
+        cand = act[near]
         if not len(cand):
             return np.zeros(0, np.int64)
         seen = lidar_model.visible(origin, pos[cand], radii[cand], self._edges, self.static_map.discs)
@@ -852,28 +913,43 @@ class World:
         if not len(vis) or len(act) < 2:
             return vis.astype(np.int64)
         # Another participant hides j when it covers most of the line of sight to j's centre:
-        # all (visible j, other k) pairs at once.
-        d_j = np.linalg.norm(pos[vis] - origin, axis=1)  # (J,)
-        d_k = np.linalg.norm(pos[act] - origin, axis=1)  # (A,)
-        closer = d_k[None, :] < d_j[:, None]
-        gap = point_segment_distance(pos[act][None, :, :], origin[None, None, :], pos[vis][:, None, :])  # (J, A)
+        # all (visible j, other k) pairs at once (geometry.point_segment_distance on x / y).
+        d_j = dist[near][seen]  # (J,)
+        closer = dist[None, :] < d_j[:, None]
+        p_k, p_j = pos[act], pos[vis]
+        gap = _point_segment_distance_xy(p_k[None, :, 0], p_k[None, :, 1], origin[0], origin[1],
+                                         p_j[:, None, 0], p_j[:, None, 1])  # (J, A)
         hides = closer & (gap < 0.8 * radii[act][None, :]) & (act[None, :] != vis[:, None])
         return vis[~np.any(hides, axis=1)].astype(np.int64)
 
     # --------------------------------------------------------------------- snapshot / restore
+    # Fixed for the episode once reset: shared by a snapshot and the world it is restored into.
     _STATIC = ("scenario", "static_map", "_segments", "_edges", "limits", "specs", "scripted", "_scripted_cache",
                "recorded", "jitter", "accel_limits", "_batch_buffers", "_timed", "_is_scripted_model",
                "_is_recorded_model", "_orca_rows", "_sf_rows", "_goal_counts", "_goals", "_final", "_pauses",
-               "_leaves", "_new_goal", "_corridor", "_mates")
+               "_leaves", "_new_goal", "_corridor", "_mates", "_radii1", "_padded1", "_reactive1", "_max_speeds1",
+               "_yields", "_has_goal", "_goals_flat", "_goal_row0", "_reach", "_pause_lo", "_pause_hi", "_limited",
+               "_accel_cap", "_any_pause", "_any_corridor", "_any_mates",
+               "_batch_slots", "_batch_rows", "_batch_count", "_batch_perm")  # (these four: _index_bodies)
 
-    def snapshot(self) -> dict[str, Any]:
-        """A deep copy of every mutable part of the world (physics, schedules, streams)."""
+    def snapshot(self) -> bytes | dict[str, Any]:
+        """Every mutable part of the world (physics, schedules, streams), serialised.
+
+        One pickle of all of it, so shared references stay shared (the space and the bodies and
+        shapes it holds). It holds what ``copy.deepcopy`` of the same state held before (pymunk's
+        ``__getstate__``, numpy arrays and random generators exactly), several times faster.
+        Known limit, before as now: pymunk 7 keeps no body's bias velocity (the contact solver's
+        position correction, carried into the next step), so a snapshot taken while two bodies
+        overlap does not replay bit for bit (tests/sim/test_world.py).
+        """
         state = {k: v for k, v in self.__dict__.items() if k not in self._STATIC}
-        return copy.deepcopy(state)
+        try:
+            return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        except (pickle.PicklingError, AttributeError, TypeError):  # something set on the world that
+            return copy.deepcopy(state)  # pickle cannot store (a local function): copy as before
 
-    def restore(self, snapshot: dict[str, Any]) -> None:
+    def restore(self, snapshot: bytes | dict[str, Any]) -> None:
         """Return the world to ``snapshot`` (which stays valid for further restores)."""
-        self.__dict__.update(copy.deepcopy(snapshot))
-        self._index_bodies()  # the copied space has new bodies (new ids)
-
-
+        state = pickle.loads(snapshot) if isinstance(snapshot, bytes) else copy.deepcopy(snapshot)
+        self.__dict__.update(state)
+        self._index_bodies()  # the restored space has new bodies (new ids)

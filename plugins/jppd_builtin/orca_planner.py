@@ -121,11 +121,14 @@ class OrcaPlanner(Planner):
         segments = segments[segment_distances(robot.position, segments) <= p.neighbour_distance]
         visible = np.zeros((n, len(segments)), bool)
         visible[0] = True  # only the robot's row is used
+        robot_row = np.zeros(n, bool)
+        robot_row[0] = True  # ... and only it is solved (each row's result is the same either way)
         try:
             new = self._orca(
                 positions, velocities, radii, pref, max_speeds, perceives, responsibility,
                 time_horizon=p.time_horizon, dt=dt, segments=segments, segment_visible=visible,
                 static_time_horizon=p.static_time_horizon, max_neighbours=p.max_neighbours,
+                rows=robot_row,
             )
         except (ValueError, FloatingPointError, np.linalg.LinAlgError) as e:
             raise PlannerFailure(f"orca: {type(e).__name__}: {e}") from e

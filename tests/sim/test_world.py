@@ -105,6 +105,76 @@ def test_snapshot_restore_replays_identically() -> None:
     assert np.array_equal(np.array(drive(w, 30)), np.array(first))
 
 
+def _contact_world() -> World:
+    """An inattentive pedestrian walks into a standing robot; returned at the first contact."""
+    w = World(head_on_scenario(1.0, "orca"), 0)
+    w.reset()
+    while w.cycle < 0:
+        w.step(np.zeros(2), 0.0)
+    for _ in range(200):
+        if _arbiters(w):
+            return w
+        w.step(np.array([-0.3, 0.0]), 0.0)
+    raise AssertionError("the pedestrian never reached the robot")
+
+
+def _arbiters(w: World) -> int:
+    found: list = []
+    w.robot_body.each_arbiter(found.append)
+    return len(found)
+
+
+def _replay(w: World, steps: int) -> list:
+    """Every step's facts, every body, the schedules and the sensors (LiDAR, detections)."""
+    out = []
+    for _ in range(steps):
+        facts = w.step(np.array([-0.3, 0.0]), 0.0)
+        obs = w.observe()
+        out.append([facts["min_clearance"], facts["min_static_clearance"], facts["executed"],
+                    w.participant_positions(), w.participant_velocities(), w.active.copy(),
+                    w.robot_position, w.robot_velocity, w.robot_heading, w.odometry_pose.copy(),
+                    w.decided_velocities.copy(), w.goal_index.copy(), w.headings.copy(),
+                    obs.scan.ranges, obs.detections.positions])
+    return out
+
+
+def _same(a: list, b: list) -> bool:
+    return len(a) == len(b) and all(
+        np.asarray(x).tobytes() == np.asarray(y).tobytes() and np.asarray(x).shape == np.asarray(y).shape
+        for ra, rb in zip(a, b) for x, y in zip(ra, rb))
+
+
+def test_snapshot_restores_what_a_deep_copy_restores() -> None:
+    """``snapshot`` (one pickle of the mutable state) restores bit for bit what a deep copy of
+    the same state restored, also in contact (a cached pymunk arbiter), repeatedly."""
+    import copy
+
+    w = _contact_world()
+    snap = w.snapshot()
+    state = copy.deepcopy({k: v for k, v in w.__dict__.items() if k not in World._STATIC})
+    runs = []
+    for _ in range(2):
+        w.restore(snap)
+        runs.append(_replay(w, 40))
+        w.__dict__.update(copy.deepcopy(state))  # restore as World.restore did before (deepcopy)
+        w._index_bodies()
+        runs.append(_replay(w, 40))
+    assert all(_same(runs[0], r) for r in runs[1:])
+
+
+@pytest.mark.xfail(strict=True, reason="pymunk 7 does not pickle a body's bias velocity (the contact "
+                   "solver's position correction, integrated at the start of the next step), so a restore "
+                   "while two bodies overlap replays without it; copy.deepcopy (World.restore before) alike")
+def test_snapshot_restore_is_exact_in_contact() -> None:
+    """Known limit: a snapshot taken while bodies touch does not replay exactly (strict xfail: it
+    fails today, and passes, flagging this test, once pymunk keeps that state)."""
+    w = _contact_world()
+    snap = w.snapshot()
+    first = _replay(w, 20)
+    w.restore(snap)
+    assert _same(first, _replay(w, 20))
+
+
 @pytest.mark.parametrize("seed", [0, 7])
 def test_twin_equals_run_with_robot_parked_far_away(seed: int) -> None:
     sc = plaza()
