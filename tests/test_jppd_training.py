@@ -334,3 +334,23 @@ def test_a_model_with_ego_extras_trains_with_velocity_dropout_and_keeps_its_extr
     model, _ = load_checkpoint(out)
     assert list(model.cfg.ego_extras) == extras
     assert model.net.encoder.ego[0].in_features == EGO_FEATURES + 4
+
+
+def test_data_from_a_simulator_proven_to_play_the_same_episodes_is_not_stale(tmp_path, monkeypatch):
+    from jppd_core import simulator_identity
+    from jppd_core.sim import simulator_fingerprint
+    from jppd_joint.training.dataset import stale_episodes
+
+    data = write_synthetic_dataset(tmp_path / "data", episodes=2)
+    lines = [json.loads(x) for x in (data / "manifest.jsonl").read_text().splitlines()]
+    for x in lines:
+        x["simulator"] = "00000000000000aa"  # an older, faster-or-slower build of the same physics
+    (data / "manifest.jsonl").write_text("".join(json.dumps(x) + "\n" for x in lines))
+    assert stale_episodes(data)[0] == 2
+    monkeypatch.setitem(simulator_identity.IDENTICAL_EPISODES, simulator_fingerprint(),
+                        {"00000000000000aa": "checked"})
+    assert stale_episodes(data)[0] == 0
+    # the table is keyed by the current simulator: an entry for another one proves nothing here
+    monkeypatch.setitem(simulator_identity.IDENTICAL_EPISODES, simulator_fingerprint(), {})
+    monkeypatch.setitem(simulator_identity.IDENTICAL_EPISODES, "ffffffffffffffff", {"00000000000000aa": "checked"})
+    assert stale_episodes(data)[0] == 2

@@ -146,14 +146,15 @@ def _episode_files(data_dir: Path) -> list[tuple[Path, bool, int]]:
 def stale_episodes(data_dir: str | Path) -> tuple[int, int, list[str]]:
     """(episodes made on another simulator, episodes listed, their fingerprints) of a dataset.
 
-    A manifest line without a ``simulator`` field predates the fingerprint and counts as stale;
+    A manifest line without a ``simulator`` field predates the fingerprint and counts as stale; a
+    simulator proven to play the same episodes (``jppd_core.simulator_identity``) does not;
     synthetic episodes (``jppd_joint.synthetic``) come from no simulator and never do.
     """
-    from jppd_core.sim import simulator_fingerprint
+    from jppd_core.simulator_identity import same_episodes
     from jppd_joint.synthetic import SYNTHETIC
 
     manifest = Path(data_dir) / "manifest.jsonl"
-    current, stale, total, seen = simulator_fingerprint(), 0, 0, set()
+    stale, total, seen = 0, 0, set()
     for line in (manifest.read_text().splitlines() if manifest.is_file() else []):
         try:
             rec = json.loads(line)
@@ -161,7 +162,7 @@ def stale_episodes(data_dir: str | Path) -> tuple[int, int, list[str]]:
             continue
         total += 1
         fp = str(rec.get("simulator", "none"))
-        if fp not in (current, SYNTHETIC):
+        if fp != SYNTHETIC and not same_episodes(fp):
             stale += 1
             seen.add(fp)
     return stale, total, sorted(seen)

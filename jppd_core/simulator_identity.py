@@ -1,0 +1,28 @@
+"""Older simulators whose episodes the current one reproduces bit for bit.
+
+A change to ``jppd_core/sim`` that only makes it faster changes ``simulator_fingerprint()`` while
+every episode stays the same; data, records and cached twins made before it stay valid. This table
+says so, per current fingerprint (so any later change to the simulator voids it until it is
+checked again). Each entry was checked with ``python benchmarks/sim_identity.py --old-tree
+<worktree of the older commit>`` (every history array of 14 closed-loop episodes, robot runs and
+twins, plus snapshot/restore segments at 16 and 64 participants, identical). It lives outside
+``jppd_core/sim`` because the fingerprint hashes that folder.
+"""
+
+from __future__ import annotations
+
+from jppd_core.sim import simulator_fingerprint
+
+# current fingerprint -> {older fingerprint: the commit it was checked at, and against}
+IDENTICAL_EPISODES: dict[str, dict[str, str]] = {
+    "2a01a1367891a242": {"72593dfbfa1ef5f4": "de83da2, checked against 9ac6a6c on 2026-12-21 (issue 18)"},
+}
+
+
+def same_episodes(fingerprint: str) -> bool:
+    """Whether a record made on the simulator ``fingerprint`` is what this simulator plays."""
+    current = simulator_fingerprint()
+    return fingerprint == current or fingerprint in IDENTICAL_EPISODES.get(current, {})
+
+
+__all__ = ["IDENTICAL_EPISODES", "same_episodes"]
