@@ -35,6 +35,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _digest(value) -> str:
+    """``jppd_core.history.history_digest``'s hashing, of any value: written out here because this
+    function also runs in the older tree, which may predate the one in history.py."""
     import numpy as np
 
     m = hashlib.sha256()

@@ -156,15 +156,6 @@ class DaggerPlanner(Planner):
         self.label_s = 0.0  # [s] wall time spent labelling
         self.error: BaseException | None = None  # the first exception of a label
 
-    def _near(self, world: Any) -> bool:
-        """A participant within the teacher's conflict range (edge to edge) of the robot."""
-        act = world.active & ~world.left
-        if not np.any(act):
-            return False
-        gap = (np.linalg.norm(world.participant_positions()[act] - world.robot_position, axis=1)
-               - world.specs.radii[act] - self.context.robot.radius)
-        return bool(np.min(gap) < self.teacher.rollout.conflict_range)
-
     def _plan(self, observation: Observation, tracks: Tracks, forecast: Forecast | None) -> Plan:
         world = self._loop.world
         if self.time_limit is not None:  # the loop reads it at the top of the next cycle
@@ -173,7 +164,7 @@ class DaggerPlanner(Planner):
         # drawn every cycle, labelled or not: labels never shift the noise of later cycles
         dv = self._noise.normal(0.0, self.noise, 2) if self.noise > 0 else np.zeros(2)
         self._past.append(_frame(world, observation.detections.ids))
-        near = self._near(world)
+        near = self.teacher.in_conflict(world)
         stalled_before = self._stalled_s  # the teacher's rule: standing below stall_speed near people
         slow = float(np.linalg.norm(world.robot_velocity)) < self.teacher.rollout.stall_speed
         self._stalled_s = stalled_before + dt if (slow and near) else 0.0

@@ -578,7 +578,8 @@ class RolloutExpert(PrivilegedExpert):
         ahead = (self._narrow_arcs <= arc + 0.5) & (self._narrow_arcs >= arc - rp.narrow_lookahead)
         return bool(np.any(ahead))
 
-    def _in_conflict(self, world: Any) -> bool:
+    def in_conflict(self, world: Any) -> bool:
+        """A participant within ``conflict_range`` (edge to edge) of the robot."""
         act = world.active & ~world.left
         if not np.any(act):
             return False
@@ -594,7 +595,7 @@ class RolloutExpert(PrivilegedExpert):
         if self._route is None:
             self._plan_route(world)
         speed = float(np.linalg.norm(world.robot_velocity))
-        near = self._in_conflict(world)
+        near = self.in_conflict(world)
         self._stalled_s = self._stalled_s + dt if (speed < self.rollout.stall_speed and near) else 0.0
         self._track_progress(world, near, dt)
         self._held_s = self._held_s + dt if self._back_spot is not None else 0.0
