@@ -86,3 +86,52 @@ def test_training_windows_carry_the_extras_replayed_from_the_first_cycle():
     np.testing.assert_allclose(w["ego"][:, EGO_FEATURES + 2], rest[: len(w["ego"])], atol=1e-6)
     route = w["ego"][:, EGO_FEATURES:EGO_FEATURES + 2]
     np.testing.assert_allclose(np.linalg.norm(route, axis=1), 1.0, atol=1e-5)
+
+
+def test_the_planner_sees_the_extras_that_training_cuts_from_its_episode(tmp_path, monkeypatch):
+    """Closed loop with a tiny model that reads the extras, then the recorded episode through the
+    training windows: the extras agree cycle by cycle (route, rest, progress)."""
+    torch = pytest.importorskip("torch")  # noqa: F841
+    from pathlib import Path
+
+    import jppd_joint.planner as planner_mod
+    from jppd_core.config import ComponentSpec
+    from jppd_core.loop import ClosedLoop, build_stack
+    from jppd_core.registry import Registry
+    from jppd_core.scenario_loading import load_scenario
+    from jppd_joint.datagen.recording import episode_arrays
+    from jppd_joint.features import EGO_FEATURES
+    from jppd_joint.synthetic import write_synthetic_dataset
+    from jppd_joint.training.config import TrainConfig
+    from jppd_joint.training.dataset import episode_windows
+    from jppd_joint.training.loop import train
+
+    extras = ["route", "rest", "progress"]
+    data = write_synthetic_dataset(tmp_path / "data", episodes=2)
+    cfg = TrainConfig.model_validate(dict(
+        data=str(data), work_dir=str(tmp_path / "work"), output=str(tmp_path / "m.pt"), steps=2, batch=8,
+        warmup=1, log_every=1, checkpoint_every=2, val_fraction=0.5, threads=1,
+        model={"d_model": 16, "blocks": 1, "heads": 2, "occ_hidden": 16, "ego_extras": extras}))
+    out = train(cfg, quiet=True)
+    seen: list[np.ndarray] = []
+    build = planner_mod.build_condition
+
+    def spy(*args, **kwargs):
+        cond, rot = build(*args, **kwargs)
+        seen.append(cond.ego.copy())
+        return cond, rot
+
+    monkeypatch.setattr(planner_mod, "build_condition", spy)
+    scenario = load_scenario(Path(__file__).parents[1] / "scenarios" / "corridor_bottleneck.yaml",
+                             ["episode.time_limit=4", "stack.tracker.type=ground_truth",
+                              "stack.safety_filter.type=passthrough", "stack.guidance.type=none"])
+    spec = ComponentSpec(type="jppd", params={"checkpoint": str(out), "samples": 2, "steps": 2,
+                                              "guidance": "none", "trust_checkpoint": True})
+    stack = build_stack(scenario, Registry.load(), overrides={"planner": spec})
+    loop = ClosedLoop(scenario, stack, compute_twin=False)
+    h = loop.run(1000)
+    arrays = episode_arrays(h, loop.world.static_map, True)
+    w = episode_windows(arrays, stack.planner.cfg.feature_spec())
+    n = len(w["ego"])
+    assert n > 10 and len(seen) >= n
+    np.testing.assert_allclose(np.stack(seen[:n])[:, EGO_FEATURES:], w["ego"][:, EGO_FEATURES:], atol=1e-4)

@@ -44,6 +44,7 @@ from jppd_core.errors import UserError
 from jppd_core.interfaces import ComponentContext, Planner
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
 from jppd_joint.checkpoint import JointModel, load_checkpoint
+from jppd_joint.ego_context import EgoContext
 from jppd_joint.model_config import ModelConfig
 from jppd_joint.planner_params import JointPlannerParams
 from jppd_joint.features import CLASS_CODES, Condition, build_condition, rotate_discs
@@ -91,9 +92,13 @@ def load_model(name: str, role: str, context: ComponentContext, key: str, sha256
 
 
 def prepare_cycle(cfg: ModelConfig, context: ComponentContext, observation: Observation,
-                  tracks: Tracks) -> tuple[Condition, np.ndarray, StaticGeometry]:
-    """The cycle's condition, the rotation planning -> canonical frame (2, 2) and nearby geometry."""
+                  tracks: Tracks, ego: EgoContext | None = None) -> tuple[Condition, np.ndarray, StaticGeometry]:
+    """The cycle's condition, the rotation planning -> canonical frame (2, 2) and nearby geometry.
+
+    ``ego``: the episode's ``EgoContext`` when the model reads ``ego_extras`` (advanced one cycle).
+    """
     robot, smap = observation.robot, observation.static_map
+    route_point, clocks = ego_inputs(ego, observation) if ego is not None else (None, ())
     classes = np.array([CLASS_CODES.get(c, 0) for c in tracks.classes] if tracks.classes
                        else np.zeros(tracks.count, int))
     cond, rot = build_condition(
@@ -101,11 +106,29 @@ def prepare_cycle(cfg: ModelConfig, context: ComponentContext, observation: Obse
         goal=observation.goal.position, robot_radius=context.robot.radius, max_speed=context.robot.max_speed,
         holonomic=context.robot.kinematics == "holonomic", positions=tracks.positions,
         velocities=tracks.velocities, radii=tracks.radii, classes=classes, history=tracks.history,
-        history_valid=tracks.history_valid, segments=smap.edges, discs=smap.discs)
+        history_valid=tracks.history_valid, segments=smap.edges, discs=smap.discs,
+        route_point=route_point, clocks=clocks)
     reach = context.robot.max_speed * cfg.horizon * cfg.dt + 1.0
     static = StaticGeometry.near(smap.edges @ rot.T if len(smap.edges) else smap.edges,
                                  rotate_discs(smap.discs, rot), reach)
     return cond, rot, static
+
+
+def ego_inputs(ego: EgoContext, observation: Observation) -> tuple[np.ndarray | None, tuple[float, ...]]:
+    """Advance ``ego`` by this cycle (world frame, as training replays it) and return the route
+    point relative to the robot (planning frame) and the clocks."""
+    frame, robot, smap = observation.frame, observation.robot, observation.static_map
+    here = frame.points_to_world(robot.position[None])[0]
+    goal = frame.points_to_world(observation.goal.position[None])[0]
+
+    def geometry() -> tuple[np.ndarray, np.ndarray]:
+        edges = frame.points_to_world(smap.edges.reshape(-1, 2)).reshape(-1, 2, 2)
+        discs = smap.discs.copy()
+        discs[:, :2] = frame.points_to_world(smap.discs[:, :2]) if len(discs) else discs[:, :2]
+        return edges, discs
+
+    point, clocks = ego.update(here, robot.velocity, goal, geometry)
+    return (None if point is None else frame.vectors_to_frame(point - here)), clocks
 
 
 class JointPlanner(Planner):
@@ -135,18 +158,22 @@ class JointPlanner(Planner):
                                           risk="repulsion" if p.guidance == "fixed_repulsion" else "softplus")
         self.generator = torch.Generator()
         self.previous: np.ndarray | None = None  # (K, 2) last selected robot path, world frame
+        extras = tuple(self.cfg.ego_extras)
+        self.ego = EgoContext(extras, context.robot.radius, self.cfg.dt) if extras else None
         self.counts = {"no_feasible_sample": 0, "dropped_agents": 0}
 
     def reset(self, seed: int) -> None:
         self.generator.manual_seed(int(seed) + self.params.seed_offset)
         self.previous = None
         self.counts = {"no_feasible_sample": 0, "dropped_agents": 0}
+        if self.ego is not None:
+            self.ego.reset()
 
     def _plan(self, observation: Observation, tracks: Tracks, forecast: Forecast | None) -> Plan:
         t0 = time.perf_counter()
         cfg = self.cfg
         rr = self.context.robot.radius
-        cond, rot, static = prepare_cycle(cfg, self.context, observation, tracks)
+        cond, rot, static = prepare_cycle(cfg, self.context, observation, tracks, self.ego)
         t1 = time.perf_counter()
         warm = self._warm(observation, rot) if self.params.warm_start else None
         samples, stage_s = self._draw(cond, static, rr, warm)
