@@ -145,6 +145,10 @@ def build_condition(
     ego = np.array([v[0], v[1], math.cos(heading), math.sin(heading), min(gd, GOAL_CLIP) / GOAL_CLIP,
                     lg[0], lg[1], max_speed, robot_radius, float(holonomic), 1.0], dtype=np.float32)
     if spec.ego_extras:
+        n_clocks = sum(e in spec.ego_extras for e in ("rest", "progress"))
+        if ("route" in spec.ego_extras and route_point is None) or len(clocks) != n_clocks:
+            raise ValueError(f"build_condition: the model reads ego_extras {list(spec.ego_extras)}; "
+                             "pass route_point and clocks from an ego_context.EgoContext")
         ego = np.concatenate([ego, extra_features(spec.ego_extras, route_point, clocks, rot)])
 
     n = len(radii)
