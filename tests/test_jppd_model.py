@@ -130,7 +130,8 @@ def test_guidance_scale_is_zero_below_rho0_and_ramps_to_lambda_max():
     assert flow.guidance_scale(1.0, 2.0, 0.5) == pytest.approx(2.0)
 
 
-def test_sampler_evaluates_the_safety_cost_only_at_or_above_rho0(monkeypatch):
+@pytest.mark.parametrize("gradient", ["analytic", "autograd"])
+def test_sampler_evaluates_the_safety_cost_only_at_or_above_rho0(monkeypatch, gradient):
     """S = 10 Euler steps at rho = 0, 0.1, ..., 0.9: with rho0 = 0.55 the cost is evaluated at the
     four steps from 0.6 on, never below; with rho0 = 1 never, and the samples equal unguided ones."""
     from jppd_joint.features import Condition
@@ -149,10 +150,10 @@ def test_sampler_evaluates_the_safety_cost_only_at_or_above_rho0(monkeypatch):
                      np.ones((cfg.grid, cfg.grid), np.float32), np.full(n, -1), start)
     out = {}
     for rho0 in (0.55, 1.0):
-        sampler = JointSampler(model, steps=10, samples=3, guidance=GuidanceSettings(rho0=rho0))
+        sampler = JointSampler(model, steps=10, samples=3, guidance=GuidanceSettings(rho0=rho0, gradient=gradient))
         calls = []
-        cost = sampler.cost
-        monkeypatch.setattr(sampler, "cost", lambda *a, _c=cost, _l=calls: (_l.append(1), _c(*a))[1])
+        cost = sampler.cost_gradient
+        monkeypatch.setattr(sampler, "cost_gradient", lambda *a, _c=cost, _l=calls: (_l.append(1), _c(*a))[1])
         out[rho0] = sampler.sample(cond, sampler.encode(cond), None, 0.2, torch.Generator().manual_seed(0)).joint
         assert len(calls) == (4 if rho0 == 0.55 else 0)
     plain = JointSampler(model, steps=10, samples=3, guidance=GuidanceSettings(kind="none"))

@@ -19,7 +19,10 @@ Parameters (``stack.planner.params``; the registered variants preset some):
 | lambda_max, rho0 | 5.0, 0.5 | guidance ramp lambda_max * clip((rho - rho0)/(1 - rho0), 0, 1) |
 | guide_rows | robot | `robot` or `all` rows receive the gradient |
 | guide_clip | 1.0 | max norm of a waypoint's gradient (normalised units) |
-| risk_over | all | selection risk against `all` samples + constant velocity, or `own` rows |
+| guide_grad | analytic | DSPG's gradient: pairwise and static terms in closed form, occupancy by autograd on the head's per-cycle constants; `autograd` the whole cost (reference) |
+| guide_occupancy | true | the learned occupancy term in the guidance gradient (false: pairwise and static only; the selector's R keeps the occupancy) |
+| risk_over | all | selection risk against `all` samples + constant velocity (O(M^2); `all_exact` the same), `all_quantiles` (O(M log M) approximation of `all`, selection.py), or `own` rows |
+| risk_groups | 4 | `all_quantiles`: groups G per participant and step (2 G representatives; exact for M <= 2 G) |
 | w_consistency | 1.0 | selection weight of the change of command the candidate would make [1/(m/s)] |
 | keep_previous | false | the last selected plan, shifted one step, joins the samples as a candidate (a steady command) |
 | warm_start | false | start from the previous plan shifted one step, re-noised to `warm_rho` |
@@ -48,7 +51,7 @@ from jppd_joint.ego_context import EgoContext
 from jppd_joint.model_config import ModelConfig
 from jppd_joint.planner_params import JointPlannerParams
 from jppd_joint.features import CLASS_CODES, Condition, build_condition, rotate_discs
-from jppd_joint.safety_cost import StaticGeometry
+from jppd_joint.safety_cost import CostWeights, StaticGeometry
 from jppd_joint.sampler import GuidanceSettings, JointSampler, SampleSet
 from jppd_joint.selection import SelectionWeights, hold_at_goal, select, speed_limited
 
@@ -150,10 +153,13 @@ class JointPlanner(Planner):
         self.k_out = context.horizon_steps  # a shorter horizon is served by truncation
         torch.set_num_threads(p.threads)
         self.sampler = JointSampler(self.model, p.steps, p.samples, p.method,
-                                    GuidanceSettings(p.guidance, p.lambda_max, p.rho0, p.guide_rows, p.guide_clip),
+                                    GuidanceSettings(p.guidance, p.lambda_max, p.rho0, p.guide_rows, p.guide_clip,
+                                                     CostWeights(w_occ=1.0 if p.guide_occupancy else 0.0),
+                                                     gradient=p.guide_grad),
                                     p.ddpm_eta)
         # the selector's risk follows the guidance (the guidance ablations swap R too)
-        self.selection = SelectionWeights(risk_over=p.risk_over, w_consistency=p.w_consistency,
+        self.selection = SelectionWeights(risk_over=p.risk_over, risk_groups=p.risk_groups,
+                                          w_consistency=p.w_consistency,
                                           segment_steps=p.segment_steps,
                                           risk="repulsion" if p.guidance == "fixed_repulsion" else "softplus")
         self.generator = torch.Generator()
@@ -196,7 +202,7 @@ class JointPlanner(Planner):
         cv = pos_c[:, None] + vel_c[:, None] * steps  # (C, K, 2)
         goal_c = rot @ observation.goal.position
         # R(DSPG): the learned occupancy at the waypoints joins the selector's risk
-        occupancy = self._occupancy(robot_paths, samples.encoding, n_samples) if self.params.guidance == "dspg" else None
+        occupancy = self._occupancy(robot_paths, samples, n_samples) if self.params.guidance == "dspg" else None
         sel = select(robot_paths, joint[:, 1:], cond.valid, cond.agent_feat[:, 0].astype(float), rr, goal_c,
                      sd, cv, tracks.radii, self.selection, occupancy, rot @ observation.robot.velocity, cfg.dt)
         t4 = time.perf_counter()
@@ -225,9 +231,17 @@ class JointPlanner(Planner):
         command = self._command(traj)
         return Plan(observation.stamp, traj, cfg.dt, command, futures, diag)
 
-    def _occupancy(self, robot_paths: np.ndarray, encoding: Any, n_samples: int) -> np.ndarray:
-        """(M + E, K) DSPG occupancy at the waypoints; the encoding holds M rows, so the E extra
-        candidates are evaluated in blocks of M (padded with their last row)."""
+    def _occupancy(self, robot_paths: np.ndarray, samples: SampleSet, n_samples: int) -> np.ndarray:
+        """(M + E, K) DSPG occupancy at the waypoints: one evaluation of the occupancy head's
+        per-cycle constants (``samples.occupancy``, shared with the guidance) for the samples and
+        the E extra candidates; without them (``guide_grad: autograd``) the encoding holds M rows,
+        so the extra candidates are evaluated in blocks of M (padded with their last row).
+
+        The guidance's own last evaluation is not reused: it is at the clean estimate before the
+        last step's guidance is applied and before ``speed_limited``, not at these waypoints."""
+        if samples.occupancy is not None:
+            return self.sampler.occupancy(robot_paths, samples.encoding, samples.occupancy)
+        encoding = samples.encoding
         out = [self.sampler.occupancy(robot_paths[:n_samples], encoding)]
         for i in range(n_samples, len(robot_paths), n_samples):
             block = robot_paths[i:i + n_samples]

@@ -30,7 +30,10 @@ class JointPlannerParams(SamplingParams):
     rho0: float = Field(0.5, ge=0, le=1)
     guide_rows: Literal["robot", "all"] = "robot"
     guide_clip: float = Field(1.0, gt=0)
-    risk_over: Literal["own", "all"] = "all"
+    guide_grad: Literal["analytic", "autograd"] = "analytic"  # DSPG's gradient (sampler.py); autograd the reference
+    guide_occupancy: bool = True  # the learned occupancy term in DSPG's guidance (the selector keeps it)
+    risk_over: Literal["own", "all", "all_exact", "all_quantiles"] = "all"  # all = all_exact, O(M^2)
+    risk_groups: int = Field(4, ge=1, le=128)  # all_quantiles: groups per participant and step (2 points each)
     w_consistency: float = Field(1.0, ge=0)  # tuned on episode seeds 1000-1005 (docs/results/jppd.md)
     keep_previous: bool = False  # the shifted previous plan is a candidate beside the samples
     warm_start: bool = False

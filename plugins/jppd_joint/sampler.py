@@ -2,6 +2,13 @@
 
 Outputs are positions in metres in the canonical frame: ``start + sigma_data * Y`` per row (row 0
 the robot, which starts at the origin).
+
+DSPG's gradient (``GuidanceSettings.gradient``): ``analytic`` (default) takes the pairwise and
+static terms in closed form and the occupancy term by autograd through the learned head on its
+per-cycle constants (``OccupancyHead.prepare``, kept in ``SampleSet.occupancy`` for the
+selector); ``autograd`` differentiates the whole ``safety_cost`` (the reference; the samples it
+gives are those of the code before the analytic path, bit for bit). Both agree to float
+rounding (tests/test_guidance_gradients.py).
 """
 
 from __future__ import annotations
@@ -17,7 +24,8 @@ from jppd_joint import ddpm, flow
 from jppd_joint.checkpoint import JointModel
 from jppd_joint.features import Condition, stack_conditions
 from jppd_joint.model import Encoding
-from jppd_joint.safety_cost import CostWeights, StaticGeometry, safety_cost
+from jppd_joint.safety_cost import (CostWeights, PreparedOccupancy, StaticGeometry, clearance_grad, occupancy_grad,
+                                    safety_cost)
 
 
 @dataclass(frozen=True)
@@ -30,6 +38,7 @@ class GuidanceSettings:
     rows: Literal["robot", "all"] = "robot"
     clip: float = 1.0  # max norm of each waypoint's (normalised) gradient
     weights: CostWeights = CostWeights()
+    gradient: Literal["analytic", "autograd"] = "analytic"  # how DSPG's gradient is taken (module doc)
 
 
 @dataclass
@@ -39,6 +48,7 @@ class SampleSet:
     joint: np.ndarray  # (M, A, K, 2) positions [m]
     valid: np.ndarray  # (A,) bool, row 0 the robot
     encoding: Encoding
+    occupancy: PreparedOccupancy | None = None  # the occupancy head's per-cycle constants (analytic DSPG)
 
 
 def condition_tensors(cond: Condition) -> dict[str, torch.Tensor]:
@@ -89,20 +99,17 @@ class JointSampler:
         z = torch.randn((m, a, k, 2), generator=generator)
         self.last_guidance_s = 0.0
         g = self.guidance
+        t_prep = time.perf_counter()
+        prep = self.model.occ.prepare(encm) if g.kind == "dspg" and g.gradient == "analytic" else None
+        self.last_guidance_s += time.perf_counter() - t_prep
 
         def guide(y0_hat: torch.Tensor, rho: float) -> torch.Tensor:
             lam = flow.guidance_scale(rho, g.lambda_max, g.rho0)
             if lam == 0.0 or g.kind == "none":
                 return torch.zeros_like(y0_hat)
             t0 = time.perf_counter()
-            with torch.enable_grad():
-                y = y0_hat.detach().clone().requires_grad_(True)
-                pos = start + sigma * y
-                robot, others = pos[:, 0], pos[:, 1:]
-                if g.rows == "robot":
-                    others = others.detach()
-                u = self.cost(robot, others, radius, pvalid, robot_radius, static, encm)
-                (grad,) = torch.autograd.grad(u.sum(), y)
+            grad = self.cost_gradient(y0_hat, start, radius, pvalid, robot_radius, static, encm, prep,
+                                      g.rows == "all" and frozen is None)
             if g.rows == "robot" or frozen is not None:
                 grad[:, 1:] = 0.0
             norm = grad.norm(dim=-1, keepdim=True)
@@ -136,12 +143,53 @@ class JointSampler:
         joint[:, rows] = (start + sigma * y).numpy()
         if frozen is not None:
             joint[:, rows[1:]] = frozen[:, rows[1:]]  # exactly the given futures, no round trip
-        return SampleSet(joint=joint, valid=np.concatenate([[True], cond.valid]), encoding=encm)
+        return SampleSet(joint=joint, valid=np.concatenate([[True], cond.valid]), encoding=encm, occupancy=prep)
+
+    def cost_gradient(self, y0_hat: torch.Tensor, start: torch.Tensor, radius: torch.Tensor, pvalid: torch.Tensor,
+                      robot_radius: float, static: StaticGeometry | None, encm: Encoding,
+                      prep: PreparedOccupancy | None, others_too: bool) -> torch.Tensor:
+        """Gradient of the guidance cost at the clean estimate (M, A', K, 2), normalised units.
+
+        ``prep`` given (DSPG, ``gradient: analytic``): the pairwise and static terms in closed
+        form, the occupancy term by autograd through the prepared head; participant rows only
+        with ``others_too``. Else autograd of ``cost`` (participant rows detached unless
+        ``guide_rows: all``).
+        """
+        g, sigma = self.guidance, self.cfg.sigma_data
+        if prep is not None:
+            pos = start + sigma * y0_hat
+            robot, others = pos[:, 0], pos[:, 1:]
+            g_robot, g_others = clearance_grad(robot, others, radius, pvalid, robot_radius, static, g.weights,
+                                               with_others=others_too)
+            if g.weights.w_occ != 0.0:
+                g_robot = g_robot + occupancy_grad(self.model.occ, prep, robot, g.weights)[0]
+            grad = torch.zeros_like(y0_hat)
+            grad[:, 0] = sigma * g_robot
+            if g_others is not None:
+                grad[:, 1:] = sigma * g_others
+            return grad
+        with torch.enable_grad():
+            y = y0_hat.detach().clone().requires_grad_(True)
+            pos = start + sigma * y
+            robot, others = pos[:, 0], pos[:, 1:]
+            if g.rows == "robot":
+                others = others.detach()
+            u = self.cost(robot, others, radius, pvalid, robot_radius, static, encm)
+            if not u.requires_grad:  # nothing to keep clear of (and no occupancy term): a constant
+                return torch.zeros_like(y0_hat)
+            (grad,) = torch.autograd.grad(u.sum(), y)
+        return grad
 
     @torch.no_grad()
-    def occupancy(self, robot: np.ndarray, encm: Encoding) -> np.ndarray:
-        """DSPG occupancy probabilities (M, K) at the robot waypoints (M, K, 2) [m, canonical]."""
+    def occupancy(self, robot: np.ndarray, encm: Encoding, prep: PreparedOccupancy | None = None) -> np.ndarray:
+        """DSPG occupancy probabilities (B, K) at robot waypoints (B, K, 2) [m, canonical].
+
+        With ``prep`` (``SampleSet.occupancy``) any number of rows in one evaluation of the
+        prepared head; without, ``robot`` must have as many rows as ``encm``.
+        """
         rt = torch.from_numpy(np.ascontiguousarray(robot)).float()
+        if prep is not None:
+            return torch.sigmoid(self.model.occ.prepared_logits(rt, prep)).numpy().astype(np.float64)
         steps = torch.arange(rt.shape[1]).expand(rt.shape[0], -1)
         return torch.sigmoid(self.model.occ(rt, steps, encm)).numpy().astype(np.float64)
 
@@ -151,8 +199,9 @@ class JointSampler:
         w = self.guidance.weights
         if self.guidance.kind == "fixed_repulsion":
             return fixed_repulsion(robot, others, radius, pvalid, robot_radius, static)
-        steps = torch.arange(robot.shape[1]).expand(robot.shape[0], -1)
-        logits = self.model.occ(robot, steps, encm)
+        logits = None
+        if w.w_occ != 0.0:  # without the term, not even the head's evaluation
+            logits = self.model.occ(robot, torch.arange(robot.shape[1]).expand(robot.shape[0], -1), encm)
         return safety_cost(robot, others, radius, pvalid, robot_radius, static, w, logits)
 
 

@@ -8,7 +8,11 @@
 - ``R``: the risk of the candidate against participant futures. With ``risk_over: all``
   (default) these are the participant rows of *all* M samples (averaged) plus the
   constant-velocity extrapolation of every track, including those beyond the slots; with ``own``
-  only the candidate's own rows (which favours the samples in which people yield). The risk
+  only the candidate's own rows (which favours the samples in which people yield).
+  ``all`` scores every candidate against every sample, O(M^2) (``all_exact`` is the same);
+  ``all_quantiles`` approximates that mean in O(M log M) against 2 G representatives per
+  participant and step (G = ``risk_groups``; ``summarize_samples``): exact with identical
+  samples and for M <= 2 G. The risk
   follows the guidance (``risk``): ``softplus`` is U_safe's pairwise clearance term plus its
   static term, with the DSPG occupancy term when its probabilities are given (``jppd``: R(DSPG));
   ``repulsion`` is the fixed APF potential of ``fixed_repulsion`` (the guidance ablations swap
@@ -44,13 +48,62 @@ class SelectionWeights:
     segment_steps: int = 5  # steps whose mean velocity is the executed command
     alpha: float = 10.0  # [1/m] softplus sharpness of the clearance cost
     delta: float = 0.15  # [m] clearance margin
-    risk_over: Literal["own", "all"] = "all"
+    risk_over: Literal["own", "all", "all_exact", "all_quantiles"] = "all"
+    risk_groups: int = 4  # ``all_quantiles``: groups G per participant and step (2 G representatives)
     risk: Literal["softplus", "repulsion"] = "softplus"
     influence: float = 1.0  # [m] range d0 of the repulsion potential
 
 
 def _softplus(x: np.ndarray) -> np.ndarray:
     return np.logaddexp(0.0, x)
+
+
+def _distance(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """||a - b|| over the last axis (2), broadcast; the same bits as ``np.linalg.norm(a - b, axis=-1)``
+    without the (..., 2) difference array and its reduction (a few times faster)."""
+    dx, dy = a[..., 0] - b[..., 0], a[..., 1] - b[..., 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def _major_axis(sxx: np.ndarray, syy: np.ndarray, sxy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Angle and variance along the major axis of 2x2 covariances given by their entries."""
+    half = np.sqrt(np.maximum(0.25 * (sxx - syy) ** 2 + sxy ** 2, 0.0))
+    return 0.5 * np.arctan2(2.0 * sxy, sxx - syy), np.maximum(0.5 * (sxx + syy) + half, 0.0)
+
+
+def summarize_samples(p: np.ndarray, groups: int) -> tuple[np.ndarray, np.ndarray]:
+    """The M samples' positions p (M, n, K, 2), per participant and step, as 2 G weighted
+    representatives (2 G, n, K, 2) with weights (2 G,) summing to 1 (G = ``groups``).
+
+    The M positions are ordered along their principal axis (the major eigenvector of their 2x2
+    covariance) and cut into G groups of (nearly) equal count; each group is represented by two
+    points, its mean plus and minus one standard deviation along the group's own major axis
+    (which keeps the group's mean and its spread along that axis), each with half the group's
+    weight. A softplus cost averaged over the representatives then approximates its mean over the
+    samples (benchmarks/risk_agreement.py measures how well); identical samples give it exactly.
+    Returns p itself (weights 1/M) when M <= 2 G. O(M log M) per participant and step.
+    """
+    m = len(p)
+    if m <= 2 * groups:
+        return p, np.full(m, 1.0 / m)
+    c = p - p.mean(0)
+    theta, _ = _major_axis((c[..., 0] ** 2).mean(0), (c[..., 1] ** 2).mean(0), (c[..., 0] * c[..., 1]).mean(0))
+    t = c[..., 0] * np.cos(theta) + c[..., 1] * np.sin(theta)  # (M, n, K) coordinate along the axis
+    ordered = np.take_along_axis(p, np.argsort(t, axis=0, kind="stable")[..., None], axis=0)
+    start = -((-np.arange(groups) * m) // groups)  # first rank of each group: rank r is in group r G // M
+    count = np.diff(np.append(start, m)).astype(float)
+    size = np.repeat(count, count.astype(int))[:, None, None]
+    mu = np.add.reduceat(ordered / size[..., None], start, axis=0)  # (G, n, K, 2)
+    dev = ordered - np.repeat(mu, count.astype(int), axis=0)
+    dx, dy = dev[..., 0], dev[..., 1]
+
+    def group_mean(x: np.ndarray) -> np.ndarray:
+        return np.add.reduceat(x / size, start, axis=0)
+
+    angle, var = _major_axis(group_mean(dx * dx), group_mean(dy * dy), group_mean(dx * dy))
+    off = np.sqrt(var)[..., None] * np.stack([np.cos(angle), np.sin(angle)], -1)
+    w = count / m / 2.0
+    return np.concatenate([mu + off, mu - off], 0), np.concatenate([w, w])
 
 
 @dataclass
@@ -91,17 +144,22 @@ def select(robot: np.ndarray, participants: np.ndarray, valid: np.ndarray, radii
     else:
         def cost(gap: np.ndarray) -> np.ndarray:  # surface distance [m] -> softplus clearance cost
             return _softplus(a * (delta - gap))
-    if weights.risk_over == "all" and p.shape[1]:
-        # candidate c against the participant rows of every sample m': (M_c, M', n, K)
-        d = np.linalg.norm(robot[:, None, None] - p[None], axis=-1)
-        risk = cost(d - robot_radius - r[None, None, :, None]).sum((2, 3)).mean(1)
+    over_all = weights.risk_over != "own"
+    if over_all and p.shape[1]:
+        if weights.risk_over == "all_quantiles":  # against 2 G representatives of the M' samples
+            reps, w_rep = summarize_samples(p, weights.risk_groups)
+        else:  # candidate c against the participant rows of every sample m': (M_c, M', n, K)
+            reps, w_rep = p, None
+        d = _distance(robot[:, None, None], reps[None])
+        per = cost(d - robot_radius - r[None, None, :, None]).sum((2, 3))
+        risk = per.mean(1) if w_rep is None else per @ w_rep
     elif p.shape[1]:
         d = np.linalg.norm(robot[:, None] - p, axis=-1)
         risk = cost(d - robot_radius - r[None, :, None]).sum((1, 2))
     else:
         risk = np.zeros(m)
-    if weights.risk_over == "all" and len(cv_positions):
-        d = np.linalg.norm(robot[:, None] - cv_positions[None], axis=-1)  # (M, C, K)
+    if over_all and len(cv_positions):
+        d = _distance(robot[:, None], cv_positions[None])  # (M, C, K)
         risk = risk + cost(d - robot_radius - cv_radii[None, :, None]).sum((1, 2))
     if weights.risk == "repulsion":
         risk = risk + cost(static_distance - robot_radius).sum(-1)
