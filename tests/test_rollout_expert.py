@@ -182,7 +182,32 @@ def test_rollouts_are_spent_where_the_batched_expert_stalls_only():
     assert len(xs) and np.all(((xs > 6.5) & (xs < 8.9)) | ((xs > 12.3) & (xs < 13.7)))
     assert not teacher._needs_look(world, near=False)
     assert teacher._needs_look(world, near=True)  # at rest at the start, someone near
-    fast = type("W", (), {"robot_velocity": np.array([1.0, 0.0]), "robot_position": np.array([3.0, 1.0])})()
+    pos = world.participant_positions()
+    same = np.tile([1.0, 0.0], (len(pos), 1))  # everyone walking the robot's way at its speed
+    fast = type("W", (), {"robot_velocity": np.array([1.0, 0.0]), "robot_position": np.array([3.0, 1.0]),
+                          "active": world.active, "left": world.left, "specs": world.specs,
+                          "participant_positions": lambda self: pos, "participant_velocities": lambda self: same})()
     assert not teacher._needs_look(fast, near=True)  # moving freely, no narrowing within 3 m
     fast.robot_position = np.array([5.0, 1.0])
     assert teacher._needs_look(fast, near=True)  # the trolley gap 2 m ahead
+
+
+def test_someone_about_to_meet_a_fast_robot_gets_a_look():
+    world, teacher = _stalled_teacher()
+    teacher._stalled_s = 0.0
+    act = np.flatnonzero(world.active & ~world.left)
+    assert len(act)
+    i = int(act[0])
+    gap = world.specs.radii[i] + teacher.context.robot.radius + 0.7  # 0.7 m edge to edge ahead
+    here = np.array([3.0, 1.0])
+    pos = world.participant_positions().copy()
+    pos[i] = here + np.array([gap, 0.0])
+    vel = np.zeros_like(pos)
+    fake = type("W", (), {"active": world.active, "left": world.left, "specs": world.specs,
+                          "robot_position": here, "robot_velocity": np.array([1.0, 0.0]),
+                          "participant_positions": lambda self: pos,
+                          "participant_velocities": lambda self: vel})()
+    assert abs(teacher._time_to_contact(fake) - 0.7) < 1e-6  # closing at 1 m/s
+    assert teacher._needs_look(fake, near=True)  # fast, no narrowing, but 0.7 s from contact
+    vel[i] = [1.0, 0.0]  # walking away at the robot's speed: no contact ahead
+    assert teacher._time_to_contact(fake) == np.inf and not teacher._needs_look(fake, near=True)

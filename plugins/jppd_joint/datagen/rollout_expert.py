@@ -103,6 +103,8 @@ class RolloutParams:
     narrow_width: float = 1.4  # [m] free width across the route under which it is a narrowing
     # (the 1.8 m corridor is not one; its 1.05 m trolley gap and the bin's 1.2 m are)
     narrow_lookahead: float = 3.0  # [m] along the route
+    look_ttc: float = 2.0  # [s] someone this close to contact at the current velocities (blind corner 1004:
+    # the batched expert drove at full speed into a walker stepping out, 0.7 m away 0.7 s before)
     switch_margin: float = 0.3  # [m] a new strategy must beat the current one by this much
 
 
@@ -574,9 +576,24 @@ class RolloutExpert(PrivilegedExpert):
         rp = self.rollout
         if float(np.linalg.norm(world.robot_velocity)) < rp.slow_fraction * self.context.robot.max_speed:
             return True
+        if self._time_to_contact(world) < rp.look_ttc:
+            return True
         arc = self._route.arc_to_goal(world.robot_position)  # decreasing toward the goal
         ahead = (self._narrow_arcs <= arc + 0.5) & (self._narrow_arcs >= arc - rp.narrow_lookahead)
         return bool(np.any(ahead))
+
+    def _time_to_contact(self, world: Any) -> float:
+        """[s] the soonest edge-to-edge contact of a present participant with the robot if both kept
+        their velocities (gap over closing speed; inf when nobody closes in)."""
+        act = world.active & ~world.left
+        if not np.any(act):
+            return math.inf
+        rel = world.participant_positions()[act] - world.robot_position  # (n, 2)
+        dist = np.maximum(np.linalg.norm(rel, axis=1), 1e-9)
+        closing = -np.sum(rel * (world.participant_velocities()[act] - world.robot_velocity), axis=1) / dist
+        gap = np.maximum(dist - world.specs.radii[act] - self.context.robot.radius, 0.0)
+        ttc = np.where(closing > 1e-6, gap / np.maximum(closing, 1e-6), np.inf)
+        return float(np.min(ttc))
 
     def in_conflict(self, world: Any) -> bool:
         """A participant within ``conflict_range`` (edge to edge) of the robot."""
