@@ -270,6 +270,20 @@ def closest_on_polyline(points: np.ndarray, p: np.ndarray) -> tuple[int, float, 
     return i, float(t[i]), float(d[i])
 
 
+def points_along(route: np.ndarray, position: np.ndarray, step: float, steps: int) -> np.ndarray:
+    """(K, 2) [m] points ``step`` apart along the polyline ``route`` (P, 2) from ``position``'s
+    closest point on it; the last route point repeats once reached."""
+    a, ab = route[:-1], np.diff(route, axis=0)
+    i, t, _ = closest_on_polyline(route, position)
+    seg = np.linalg.norm(ab, axis=1)
+    along = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each route point
+    s0 = along[i] + t * seg[i]
+    s = np.minimum(s0 + step * np.arange(1, steps + 1), along[-1])
+    j = np.clip(np.searchsorted(along, s, side="right") - 1, 0, len(seg) - 1)
+    f = (s - along[j]) / np.maximum(seg[j], 1e-12)
+    return a[j] + f[:, None] * ab[j]
+
+
 def point_segment_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[m] Distance from points ``p`` (..., 2) to segments ``a``-``b`` (broadcast over leading axes)."""
     ab = b - a

@@ -25,7 +25,7 @@ from typing import Callable
 
 import numpy as np
 
-from jppd_core.shortest_path import closest_on_polyline, shortest_path
+from jppd_core.shortest_path import closest_on_polyline, points_along, shortest_path
 from jppd_core.types import StaticMap
 
 EGO_EXTRAS = {"route": 2, "rest": 1, "progress": 1}  # name -> number of features
@@ -59,13 +59,7 @@ def static_route(segments: np.ndarray, discs: np.ndarray, start: np.ndarray, goa
 def point_ahead(route: np.ndarray, position: np.ndarray, distance: float) -> np.ndarray:
     """(2,) [m] the route point ``distance`` along ``route`` (P, 2) beyond ``position``'s closest
     point on it (the route's end once reached)."""
-    i, t, _ = closest_on_polyline(route, position)
-    seg = np.linalg.norm(np.diff(route, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(seg)])
-    s = min(along[i] + t * seg[i] + distance, along[-1])
-    j = min(int(np.searchsorted(along, s, side="right")) - 1, len(seg) - 1)
-    f = (s - along[j]) / max(seg[j], 1e-12)
-    return route[j] + f * (route[j + 1] - route[j])
+    return points_along(route, position, distance, 1)[0]
 
 
 class EgoContext:

@@ -21,27 +21,13 @@ from typing import Any, Mapping
 import numpy as np
 from jppd_core.errors import PlannerFailure
 from jppd_core.interfaces import ComponentContext
-from jppd_core.shortest_path import closest_on_polyline, shortest_path
+from jppd_core.shortest_path import closest_on_polyline, points_along, shortest_path
 from jppd_core.types import Forecast, Observation, Tracks
 
 from .planner import JointPlanner, fit_length
 from .planner_params import HYBRID_KINDS as KINDS
 from .planner_params import HybridParams
 
-
-
-def route_path(route: np.ndarray, position: np.ndarray, step: float, steps: int) -> np.ndarray:
-    """(K, 2) [m] points ``step`` apart along the polyline ``route`` (P, 2) from ``position``'s
-    closest point on it; the last route point repeats once reached."""
-    a, ab = route[:-1], np.diff(route, axis=0)
-    i, t, _ = closest_on_polyline(route, position)
-    seg = np.linalg.norm(ab, axis=1)
-    along = np.concatenate([[0.0], np.cumsum(seg)])  # arc length at each route point
-    s0 = along[i] + t * seg[i]
-    s = np.minimum(s0 + step * np.arange(1, steps + 1), along[-1])
-    j = np.clip(np.searchsorted(along, s, side="right") - 1, 0, len(seg) - 1)
-    f = (s - along[j]) / np.maximum(seg[j], 1e-12)
-    return a[j] + f[:, None] * ab[j]
 
 
 class HybridPlanner(JointPlanner):
@@ -78,7 +64,7 @@ class HybridPlanner(JointPlanner):
             route = self._route(observation)
             if route is not None:
                 kinds.append("route")
-                paths.append(route_path(frame.points_to_frame(route), observation.robot.position,
+                paths.append(points_along(frame.points_to_frame(route), observation.robot.position,
                                         self.context.robot.max_speed * dt, k))
         if self.mpc is not None:
             try:
@@ -110,5 +96,7 @@ class HybridPlanner(JointPlanner):
         traj = tracks.positions[:, None] + tracks.velocities[:, None] * steps[None, :, None]
         return Forecast(observation.stamp, tracks.ids, traj[None], np.ones(1), self.context.control_period)
 
+
+route_path = points_along  # the name the tests and older callers use
 
 __all__ = ["HybridParams", "HybridPlanner", "KINDS", "route_path"]
