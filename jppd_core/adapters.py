@@ -15,8 +15,9 @@ robot is at the origin and, for a unicycle base, the x-axis is the heading.
   robot turns in place at ``max_yaw_rate``. ``vy`` is always 0.
 
 Acceleration limits are not applied here: the actuator-limit stage owns them. Non-finite input
-raises ``NonFiniteOutput`` (a declared planner failure with a fallback), never a non-finite
-command.
+raises ``NonFiniteOutput``, never a non-finite command; the control cycle treats it as the
+planner glitch it is, with the one fallback of a non-finite planner output, raised or returned
+(``jppd_core.watchdogs``: the last valid plan's command for ``episode.planner_hold``, else brake).
 """
 
 from __future__ import annotations
