@@ -40,6 +40,8 @@ preferred velocities slightly, and the simulator's behaviours should do the same
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from jppd_core.sim.agents import agent_arrays
@@ -48,6 +50,7 @@ from jppd_core.sim.agents import agent_arrays
 _PARALLEL_EPS = 1e-5
 # A cut-off-centre offset this small has no direction of its own (coincident agents).
 _TINY = 1e-12
+_EPS = float(np.finfo(np.float64).eps)
 
 
 def orca_velocities(
@@ -124,6 +127,13 @@ def orca_velocities(
         me = np.searchsorted(agents, rows_)  # each row's own column among the agents
         perc, resp = perc_all[rows_[:, None], agents], resp_all[rows_[:, None], agents]
     pref_r, vmax_r = pref[rows_], vmax[rows_]
+    if rows_.size == 1:  # one row (the orca planner's robot): scalar arithmetic, no array overhead
+        one = _one_row(pos, rad, pref_r[0], vmax_r[0], segments, segment_visible, int(rows_[0]), pos_a, vel_a,
+                       rad_a, perc[0], resp[0], agents, int(me[0]), time_horizon, static_time_horizon, dt,
+                       max_neighbours)
+        if one is not None:
+            out[rows_[0], 0], out[rows_[0], 1] = one
+            return out
 
     s_lines = _static_lines(pos[rows_], rad[rows_], vmax_r, segments, segment_visible, rows_, static_time_horizon, dt)
     a_lines = _agent_lines(pos_a, vel_a, rad_a, perc, resp, agents, me, time_horizon, dt, max_neighbours)
@@ -146,6 +156,229 @@ def orca_velocities(
     out[rows_, 0] = vx
     out[rows_, 1] = vy
     return out
+
+
+# ------------------------------------------------------------------------------- one row
+class _Fallback(Exception):
+    """The scalar path met a case it does not reproduce bit for bit (the array path takes it)."""
+
+
+_BIG = 1e50  # inputs beyond this (or non-finite) go the array path: no overflow in the scalar one
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    """Every element finite and below ``_BIG`` in magnitude (one pass over all of them)."""
+    flat = np.concatenate([np.asarray(a, dtype=np.float64).ravel() for a in arrays])
+    return bool(np.abs(flat).max(initial=0.0) < _BIG)
+
+
+def _one_row(pos, rad, pref, vmax, segments, segment_visible, row, pos_a, vel_a, rad_a, perc, resp, ids, me,
+             time_horizon, static_time_horizon, dt, max_neighbours):
+    """``orca_velocities`` for one row as Python floats: the arithmetic of the array path, element
+    for element in the same order (IEEE double either way; ``sqrt`` correctly rounded in both), the
+    same line order and the same ties. Returns (vx, vy), or None where it does not apply (the
+    linear program needs ``linearProgram3``, an input is not finite or huge, or two bounds on a
+    line are +0 and -0, whose minimum's sign would follow numpy's reduction order); the caller takes
+    the array path. ``tests/sim/test_batched.py`` checks it against that path."""
+    seg = None
+    if segments is not None:
+        seg = np.asarray(segments, dtype=np.float64).reshape(-1, 2, 2)
+        if seg.shape[0] == 0:
+            seg = None
+    check = [pos_a, vel_a, rad_a, resp, pref, vmax]
+    if seg is not None:
+        check.append(seg)
+    if not _finite(*check):
+        return None
+    try:
+        lines = []
+        x0, y0 = pos[row].tolist()
+        r0 = float(rad[row])
+        vm = float(vmax)
+        if seg is not None:
+            lines = _one_static(seg, segment_visible, row, x0, y0, r0, vm, static_time_horizon, dt)
+        n_static = len(lines)
+        lines += _one_agent(pos_a, vel_a, rad_a, perc, resp, ids, me, time_horizon, dt, max_neighbours)
+        ox, oy = pref.tolist()
+        res = _one_lp2(lines, vm, ox, oy)
+        if res is None:
+            return None  # linearProgram3: the array path
+        return _one_clip(res[0], res[1], vm)
+    except (_Fallback, ZeroDivisionError, ValueError, OverflowError):
+        return None
+
+
+def _one_static(seg, segment_visible, row, px, py, r, vm, sth, dt):
+    """``_static_lines`` of one row: [(px, py, dx, dy)] nearest first (ties by segment index)."""
+    ax_, ay_, bx_, by_ = seg[:, 0, 0].tolist(), seg[:, 0, 1].tolist(), seg[:, 1, 0].tolist(), seg[:, 1, 1].tolist()
+    vis = None
+    if segment_visible is not None:
+        vis = np.asarray(segment_visible, dtype=bool).reshape(-1, seg.shape[0])[row].tolist()
+    found = []
+    for s in range(len(ax_)):
+        if vis is not None and not vis[s]:
+            continue
+        ax, ay = ax_[s], ay_[s]
+        abx, aby = bx_[s] - ax, by_[s] - ay
+        ab_sq = abx * abx + aby * aby
+        if ab_sq > 0.0:
+            t = ((px - ax) * abx + (py - ay) * aby) / ab_sq
+        else:
+            t = 0.0
+        t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)  # np.clip
+        cx = (ax + t * abx) - px
+        cy = (ay + t * aby) - py
+        d = math.sqrt(cx * cx + cy * cy)
+        gap = d - r
+        bound = gap / sth if gap > 0.0 else gap / dt
+        if d > _TINY and bound < vm:
+            found.append((d, s, cx, cy, bound))
+    found.sort(key=lambda f: f[0])  # stable: ties by index, as argsort(kind="stable")
+    out = []
+    for d, _, cx, cy, b in found:
+        nx = cx / d
+        ny = cy / d
+        out.append((b * nx, b * ny, -ny, nx))
+    return out
+
+
+def _one_agent(pos, vel, rad, perc, resp, ids, me, time_horizon, dt, max_neighbours):
+    """``_agent_lines`` of one row: [(px, py, dx, dy)] of the nearest perceived agents, nearest first."""
+    n_a = pos.shape[0]
+    k_max = max(0, min(int(max_neighbours), n_a - 1))
+    if k_max == 0:
+        return []
+    cand = perc.tolist()
+    cand[me] = False
+    xs, ys = pos[:, 0].tolist(), pos[:, 1].tolist()
+    mx, my = xs[me], ys[me]
+    near = []
+    for j in range(n_a):
+        if cand[j]:
+            rx, ry = xs[j] - mx, ys[j] - my
+            near.append((rx * rx + ry * ry, j))
+    if not near:
+        return []
+    near.sort(key=lambda f: f[0])  # stable (ties by index)
+    near = near[:k_max]
+    vx_, vy_ = vel[:, 0].tolist(), vel[:, 1].tolist()
+    rad_ = rad.tolist()
+    share_ = resp.tolist()
+    ids_ = ids.tolist()
+    vix, viy = vx_[me], vy_[me]
+    ri = rad_[me]
+    inv_tau = 1.0 / time_horizon
+    inv_dt = 1.0 / dt
+    out = []
+    for _, j in near:
+        relx, rely = xs[j] - mx, ys[j] - my
+        rvx, rvy = vix - vx_[j], viy - vy_[j]
+        comb = ri + rad_[j]
+        share = share_[j]
+        dist_sq = relx * relx + rely * rely
+        comb_sq = comb * comb
+        if dist_sq > comb_sq:
+            wx = rvx - inv_tau * relx
+            wy = rvy - inv_tau * rely
+            w_sq = wx * wx + wy * wy
+            dot1 = wx * relx + wy * rely
+            if dot1 < 0.0 and dot1 * dot1 > comb_sq * w_sq:
+                w_len = math.sqrt(w_sq)
+                ux_c = wx / w_len
+                uy_c = wy / w_len
+                cut_s = comb * inv_tau - w_len
+                dx, dy, ux, uy = uy_c, -ux_c, cut_s * ux_c, cut_s * uy_c
+            else:
+                leg = math.sqrt(dist_sq - comb_sq)
+                xl, yc, xc, yl = relx * leg, rely * comb, relx * comb, rely * leg
+                if (relx * wy - rely * wx) > 0.0:
+                    dx = (xl - yc) / dist_sq
+                    dy = (xc + yl) / dist_sq
+                else:
+                    dx = -((xl + yc) / dist_sq)
+                    dy = -((yl - xc) / dist_sq)
+                dot2 = rvx * dx + rvy * dy
+                ux = dot2 * dx - rvx
+                uy = dot2 * dy - rvy
+        else:
+            wcx = rvx - inv_dt * relx
+            wcy = rvy - inv_dt * rely
+            wc_len = math.sqrt(wcx * wcx + wcy * wcy)
+            if wc_len > _TINY:
+                cux, cuy = wcx / wc_len, wcy / wc_len
+            else:
+                d_len = math.sqrt(dist_sq)
+                if d_len > _TINY:
+                    cux, cuy = -relx / d_len, -rely / d_len
+                else:
+                    cux, cuy = (1.0 if ids_[me] < ids_[j] else -1.0), 0.0
+            col_s = comb * inv_dt - wc_len
+            dx, dy, ux, uy = cuy, -cux, col_s * cux, col_s * cuy
+        out.append((vix + share * ux, viy + share * uy, dx, dy))
+    return out
+
+
+def _one_lp1(lines, k, radius, optx, opty):
+    """``_lp1_all``'s answer for line k of one row (direction_opt False): (ok, x, y)."""
+    pxk, pyk, dxk, dyk = lines[k]
+    dot = pxk * dxk + pyk * dyk
+    disc = dot * dot + radius * radius - (pxk * pxk + pyk * pyk)
+    ok = disc >= 0.0
+    sq = math.sqrt(disc) if ok else 0.0
+    t_left = -dot - sq
+    t_right = -dot + sq
+    lo, hi = -math.inf, math.inf  # the masked min / max reductions over the earlier lines
+    for m in range(k):
+        pxm, pym, dxm, dym = lines[m]
+        denom = dxk * dym - dyk * dxm
+        numer = dxm * (pyk - pym) - dym * (pxk - pxm)
+        if abs(denom) <= _PARALLEL_EPS:
+            if numer < 0.0:
+                ok = False
+            continue
+        t = numer / denom
+        if denom >= 0.0:
+            if t < hi:
+                hi = t
+            elif t == 0.0 and hi == 0.0 and math.copysign(1.0, t) != math.copysign(1.0, hi):
+                raise _Fallback  # +0 and -0: the reduction's sign would follow numpy's order
+        elif t > lo:
+            lo = t
+        elif t == 0.0 and lo == 0.0 and math.copysign(1.0, t) != math.copysign(1.0, lo):
+            raise _Fallback
+    t_right = t_right if t_right < hi else hi  # np.minimum(a, b) is a if a < b else b
+    t_left = t_left if t_left > lo else lo  # np.maximum(a, b) is a if a > b else b
+    ok = ok and not (t_left > t_right)
+    t = dxk * (optx - pxk) + dyk * (opty - pyk)
+    t = t_left if t < t_left else (t_right if t > t_right else t)
+    return ok, pxk + t * dxk, pyk + t * dyk
+
+
+def _one_lp2(lines, radius, optx, opty):
+    """``_lp2`` of one row (direction_opt False): (x, y), or None when a line's LP1 fails."""
+    o_sq = optx * optx + opty * opty
+    if o_sq > radius * radius:
+        norm = math.sqrt(o_sq)
+        rx, ry = (optx / norm) * radius, (opty / norm) * radius
+    else:
+        rx, ry = optx, opty
+    for k, (px, py, dx, dy) in enumerate(lines):
+        if (dx * (py - ry) - dy * (px - rx)) > 0.0:
+            ok, x, y = _one_lp1(lines, k, radius, optx, opty)
+            if not ok:
+                return None
+            rx, ry = x, y
+    return rx, ry
+
+
+def _one_clip(vx, vy, vmax):
+    """``_clip_speed`` of one row."""
+    sp = math.sqrt(vx * vx + vy * vy)
+    scale = vmax / sp if sp > vmax else 1.0
+    vx2, vy2 = vx * scale, vy * scale
+    if math.sqrt(vx2 * vx2 + vy2 * vy2) > vmax:
+        scale = scale * (1.0 - 4.0 * _EPS)
+    return vx * scale, vy * scale
 
 
 # ------------------------------------------------------------------------------ constraints

@@ -7,6 +7,7 @@ sample, and a non-finite command becomes braking at the acceleration limit (SAFE
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,12 +71,18 @@ def apply_actuator_limits(
         raise ValueError(f"apply_actuator_limits: dt must be > 0 [s], got {dt}")
     cur = np.asarray(current_velocity, dtype=np.float64).reshape(2)
     cmd = np.asarray(command_velocity, dtype=np.float64).reshape(2)
-    bad_state = not (np.all(np.isfinite(cur)) and np.isfinite(heading))
+    c0, c1 = cur.tolist()
+    k0, k1 = cmd.tolist()  # (math.isfinite on the elements: np.isfinite's answer)
+    bad_state = not (math.isfinite(c0) and math.isfinite(c1) and np.isfinite(heading))
     if bad_state:
         cur = np.zeros(2)  # a corrupt state estimate: command nothing but standing still
-    if bad_state or not (np.all(np.isfinite(cmd)) and np.isfinite(command_yaw_rate)):
+    if bad_state or not (math.isfinite(k0) and math.isfinite(k1) and np.isfinite(command_yaw_rate)):
         return ActuatorOutput(brake_velocity(cur, limits.max_accel, dt), 0.0, True)
-    yaw_rate = float(np.clip(command_yaw_rate, -limits.max_yaw_rate, limits.max_yaw_rate))
+    w = float(command_yaw_rate)
+    if -limits.max_yaw_rate < w < limits.max_yaw_rate:
+        yaw_rate = w  # strictly inside: what np.clip returns
+    else:
+        yaw_rate = float(np.clip(command_yaw_rate, -limits.max_yaw_rate, limits.max_yaw_rate))
     step = limits.max_accel * dt
     if limits.kinematics == "unicycle":
         # Only the component along the heading is realisable; forward speed in [-v_max, v_max].
@@ -84,8 +91,28 @@ def apply_actuator_limits(
         v_cmd = float(np.clip(cmd @ direction, -limits.max_speed, limits.max_speed))
         v = v_cur + float(np.clip(v_cmd - v_cur, -step, step))
         return ActuatorOutput(v * direction, yaw_rate, False)
-    cmd = _clip_norm(cmd, limits.max_speed)
-    v = cur + _clip_norm(cmd - cur, step)
+    # On Python floats: the operations of _clip_norm / _norm on the arrays, element for element.
+    cx, cy = c0, c1
+    kx, ky = _clip_norm_xy(k0, k1, limits.max_speed)
+    dx, dy = _clip_norm_xy(kx - cx, ky - cy, step)
+    vx, vy = _clip_norm_xy(cx + dx, cy + dy, max(limits.max_speed, _norm_xy(cx, cy) - step))
     # With the current speed within the limit, v is too (a convex combination); the clip only
     # absorbs rounding and never cuts a pushed base by more than the acceleration limit.
-    return ActuatorOutput(_clip_norm(v, max(limits.max_speed, _norm(cur) - step)), yaw_rate, False)
+    return ActuatorOutput(np.array([vx, vy]), yaw_rate, False)
+
+
+def _norm_xy(x: float, y: float) -> float:
+    """``_norm`` of (x, y) on Python floats (the same operations; ``np.hypot`` as there)."""
+    ax, ay = abs(x), abs(y)
+    scale = ax if ax >= ay else ay
+    if scale == 0.0:
+        return 0.0
+    return scale * float(np.hypot(x / scale, y / scale))
+
+
+def _clip_norm_xy(x: float, y: float, limit: float) -> tuple[float, float]:
+    n = _norm_xy(x, y)
+    if n > limit:
+        f = limit / n
+        return x * f, y * f
+    return x, y

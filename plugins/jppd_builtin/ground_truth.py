@@ -43,6 +43,23 @@ class GroundTruthParams(BaseModel):
     velocity_std: float = Field(0.05, ge=0, allow_inf_nan=False)  # [m/s]
 
 
+def history_array(pasts: list[deque[np.ndarray]], H: int) -> tuple[np.ndarray, np.ndarray]:
+    """(N, H, 2) histories and (N, H) validity from N non-empty deques of world positions (2,),
+    oldest first: each row ends with its L positions, the oldest repeated before them (invalid).
+
+    One array of all rows at once (copies of the same values as a row-by-row fill).
+    """
+    rows: list[np.ndarray] = []
+    lengths = []
+    for past in pasts:
+        rows.extend([past[0]] * (H - len(past)))
+        rows.extend(past)
+        lengths.append(len(past))
+    history = np.array(rows, dtype=np.float64).reshape(len(pasts), H, 2)
+    valid = np.arange(H)[None, :] >= (H - np.array(lengths, dtype=np.int64))[:, None]
+    return history, valid
+
+
 class GroundTruthTracker(Tracker):
     """Perfect-association tracker over ``Observation.detections`` (already line-of-sight limited)."""
 
@@ -113,13 +130,7 @@ class GroundTruthTracker(Tracker):
         if not ids:
             return Tracks.empty(float(self._last_detection_stamp or observation.detections.stamp), H,
                                 self.context.control_period)
-        history = np.zeros((len(ids), H, 2))
-        valid = np.zeros((len(ids), H), bool)
-        for row, pid in enumerate(ids):
-            past = np.array(self._history[pid])  # (L, 2) world, oldest first
-            history[row, H - len(past):] = past
-            history[row, : H - len(past)] = past[0]
-            valid[row, H - len(past):] = True
+        history, valid = history_array([self._history[pid] for pid in ids], H)
         p_var, v_var = self.params.position_std**2, self.params.velocity_std**2
         return Tracks(
             stamp=float(self._last_detection_stamp),

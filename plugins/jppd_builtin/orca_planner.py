@@ -50,25 +50,48 @@ class OrcaParams(BaseModel):
     disc_sides: int = Field(12, ge=3, le=64)
 
 
+_RINGS: dict[int, tuple[np.ndarray, float]] = {}  # sides -> (unit ring (sides, 2), cos(pi / sides))
+
+
+def _ring(sides: int) -> tuple[np.ndarray, float]:
+    """The polygon's unit vertex directions and ``cos(pi / sides)``, computed once per ``sides``."""
+    got = _RINGS.get(sides)
+    if got is None:
+        angles = 2 * np.pi * np.arange(sides) / sides
+        ring = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (sides, 2)
+        got = _RINGS.setdefault(sides, (ring, np.cos(np.pi / sides)))
+    return got
+
+
 def disc_segments(discs: np.ndarray, sides: int) -> np.ndarray:
     """(D * sides, 2, 2) [m] edges of polygons circumscribing discs (D, 3) = (x, y, r)."""
     discs = np.asarray(discs, dtype=np.float64).reshape(-1, 3)
     if len(discs) == 0:
         return np.zeros((0, 2, 2))
-    angles = 2 * np.pi * np.arange(sides) / sides
-    ring = np.stack([np.cos(angles), np.sin(angles)], axis=-1)  # (sides, 2)
-    reach = discs[:, 2] / np.cos(np.pi / sides)  # vertex radius so every edge stays outside the disc
+    ring, cos_half = _ring(sides)
+    reach = discs[:, 2] / cos_half  # vertex radius so every edge stays outside the disc
     vertices = discs[:, None, :2] + reach[:, None, None] * ring[None]  # (D, sides, 2)
-    return np.stack([vertices, np.roll(vertices, -1, axis=1)], axis=2).reshape(-1, 2, 2)
+    out = np.empty((len(discs), sides, 2, 2))
+    out[:, :, 0] = vertices
+    out[:, :-1, 1] = vertices[:, 1:]  # each edge ends where the next begins (np.roll by -1)
+    out[:, -1, 1] = vertices[:, 0]
+    return out.reshape(-1, 2, 2)
 
 
 def segment_distances(point: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """(S,) [m] distance from ``point`` (2,) to each segment (S, 2, 2)."""
-    a, b = segments[:, 0], segments[:, 1]
-    ab = b - a
-    denom = np.maximum(np.sum(ab * ab, axis=1), 1e-12)
-    t = np.clip(np.sum((point - a) * ab, axis=1) / denom, 0.0, 1.0)
-    return np.linalg.norm(a + t[:, None] * ab - point, axis=1)
+    """(S,) [m] distance from ``point`` (2,) to each segment (S, 2, 2).
+
+    On x / y arrays: the sums and the norm over the last axis of two are written out (the same
+    operations in the same order as ``np.sum(..., axis=1)`` and ``np.linalg.norm(..., axis=1)``).
+    """
+    ax, ay, bx, by = segments[:, 0, 0], segments[:, 0, 1], segments[:, 1, 0], segments[:, 1, 1]
+    px, py = point[0], point[1]
+    abx, aby = bx - ax, by - ay
+    denom = np.maximum(abx * abx + aby * aby, 1e-12)
+    t = np.clip(((px - ax) * abx + (py - ay) * aby) / denom, 0.0, 1.0)
+    dx = (ax + t * abx) - px
+    dy = (ay + t * aby) - py
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def static_segments(static_map: StaticMap, sides: int) -> np.ndarray:
@@ -106,12 +129,15 @@ class OrcaPlanner(Planner):
         p, limits, dt = self.params, self.context.robot, self.context.control_period
         robot = observation.robot
         n = tracks.count + 1
-        positions = np.vstack([robot.position[None], tracks.positions])
-        velocities = np.vstack([robot.velocity[None], tracks.velocities])
+        tv = tracks.velocities
+        positions = np.concatenate([robot.position[None], tracks.positions])
+        velocities = np.concatenate([robot.velocity[None], tv])
         radii = np.concatenate([[limits.radius + p.radius_margin], tracks.radii])
-        pref = np.vstack([self.preferred_velocity(observation)[None], tracks.velocities])
-        max_speeds = np.concatenate([[limits.max_speed], np.linalg.norm(tracks.velocities, axis=1) + 0.5])
-        near = np.linalg.norm(tracks.positions - robot.position, axis=1) <= p.neighbour_distance
+        pref = np.concatenate([self.preferred_velocity(observation)[None], tv])
+        # (np.linalg.norm(., axis=1) of 2-vectors, written out: the same operations)
+        max_speeds = np.concatenate([[limits.max_speed], np.sqrt(tv[:, 0] * tv[:, 0] + tv[:, 1] * tv[:, 1]) + 0.5])
+        off = tracks.positions - robot.position
+        near = np.sqrt(off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1]) <= p.neighbour_distance
         perceives = ~np.eye(n, dtype=bool)
         perceives[0, 1:] = near
         responsibility = np.full((n, n), 0.5)

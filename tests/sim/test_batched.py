@@ -111,3 +111,160 @@ def test_free_point_draws_what_the_loop_draws_and_leaves_the_stream_alike(crowd:
         want = reference_free_point(b, rect, 0.25, keep, m, taken)
         assert np.array_equal(got, want)
         assert a.bit_generator.state == b.bit_generator.state
+
+
+def _orca_case(rng: np.random.Generator, trial: int) -> dict:
+    """Random ORCA inputs in the regimes the world and the planner meet: free, crowded, overlapping
+    or coincident agents, walls on grid coordinates (zeros, axis-aligned), degenerate segments."""
+    n = int(rng.integers(1, 18))
+    spread = rng.choice([1.0, 3.0, 8.0])
+    pos = rng.random((n, 2)) * spread
+    if trial % 5 == 0:
+        pos = np.round(pos, 1)  # exact ties of distances, coincident agents
+    if trial % 7 == 0 and n > 2:
+        pos[2] = pos[0]
+    vel = rng.normal(size=(n, 2)) * rng.choice([0.0, 0.3, 1.0])
+    rad = rng.uniform(0.15, 0.45, n)
+    pref = rng.normal(size=(n, 2)) * rng.choice([0.5, 1.0, 2.0])
+    vmax = rng.uniform(0.0 if trial % 11 == 0 else 0.3, 1.8, n)
+    perc = rng.random((n, n)) < 0.8
+    resp = rng.choice([0.0, 0.5, 1.0], size=(n, n))
+    segs = rng.random((int(rng.integers(0, 12)), 2, 2)) * spread
+    if len(segs) > 2:
+        segs[0, 1] = segs[0, 0]  # a zero-length segment
+        segs[1, :, 0] = 0.0  # a wall on x = 0
+        segs = np.round(segs, 1) if trial % 3 == 0 else segs
+    vis = rng.random((n, len(segs))) < 0.9 if trial % 2 else None
+    return dict(positions=pos, velocities=vel, radii=rad, pref_velocities=pref, max_speeds=vmax, perceives=perc,
+                responsibility=resp, time_horizon=float(rng.choice([1.0, 2.0, 5.0])), dt=0.1, segments=segs,
+                segment_visible=vis, static_time_horizon=1.0, max_neighbours=int(rng.integers(1, 11)))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_orca_one_row_scalar_path_equals_the_array_path(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A single row (the orca planner's call) goes through the scalar path; its velocity is bit for
+    bit the array path's (bytes compared, so a zero's sign counts too), feasible or not."""
+    import jppd_core.sim.orca as orca
+
+    rng = np.random.default_rng(seed)
+    counts = {"scalar": 0, "lp1": 0}
+    real_one, real_lp1 = orca._one_row, orca._one_lp1
+
+    def counting_one(*a, **k):
+        out = real_one(*a, **k)
+        counts["scalar"] += out is not None
+        return out
+
+    def counting_lp1(*a):
+        counts["lp1"] += 1
+        return real_lp1(*a)
+
+    monkeypatch.setattr(orca, "_one_lp1", counting_lp1)
+    trials = 400
+    for trial in range(trials):
+        case = _orca_case(rng, trial)
+        n = case["positions"].shape[0]
+        active = rng.random(n) < 0.9 if trial % 4 == 1 else None
+        rows = np.zeros(n, bool)
+        rows[int(rng.integers(0, n))] = True
+        monkeypatch.setattr(orca, "_one_row", counting_one)
+        got = orca_velocities(**case, active=active, rows=rows)
+        monkeypatch.setattr(orca, "_one_row", lambda *a, **k: None)  # the array path
+        want = orca_velocities(**case, active=active, rows=rows)
+        assert got.tobytes() == want.tobytes(), trial
+    assert counts["scalar"] > trials // 4  # many rows took the scalar path (infeasible ones: the array path) ...
+    assert counts["lp1"] > 100  # ... and its incremental program, not only free rows
+
+
+def reference_actuator(cur, heading, cmd, yaw, limits, dt):
+    """``apply_actuator_limits`` as it was written on arrays (holonomic): the scalar path's definition."""
+    from jppd_core.sim.robot import _clip_norm, _norm
+
+    cur = np.asarray(cur, dtype=np.float64).reshape(2)
+    cmd = np.asarray(cmd, dtype=np.float64).reshape(2)
+    yaw_rate = float(np.clip(yaw, -limits.max_yaw_rate, limits.max_yaw_rate))
+    step = limits.max_accel * dt
+    cmd = _clip_norm(cmd, limits.max_speed)
+    v = cur + _clip_norm(cmd - cur, step)
+    return _clip_norm(v, max(limits.max_speed, _norm(cur) - step)), yaw_rate
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_actuator_scalar_path_equals_the_array_definition(seed: int) -> None:
+    from jppd_core.sim.robot import apply_actuator_limits
+    from jppd_core.types import RobotLimits
+
+    rng = np.random.default_rng(seed)
+    for trial in range(3000):
+        limits = RobotLimits("holonomic", 0.2, float(rng.choice([0.0, 0.5, 1.0, 1.2])),
+                             float(rng.choice([0.0, 1.5, 3.0])), float(rng.choice([0.0, 1.0, 2.5])))
+        scale = rng.choice([0.0, 0.01, 1.0, 3.0])
+        cur = rng.normal(size=2) * scale
+        cmd = rng.normal(size=2) * rng.choice([0.0, 1.0, 5.0])
+        if trial % 9 == 0:
+            cmd = cur.copy()  # no change asked
+        if trial % 13 == 0:
+            cmd[0], cur[1] = -0.0, -0.0
+        yaw = float(rng.choice([0.0, -0.0, limits.max_yaw_rate, -limits.max_yaw_rate, rng.normal() * 3]))
+        out = apply_actuator_limits(cur, 0.3, cmd, yaw, limits, 0.1)
+        v, w = reference_actuator(cur, 0.3, cmd, yaw, limits, 0.1)
+        assert out.velocity.tobytes() == v.tobytes() and out.velocity.dtype == v.dtype, trial
+        assert np.float64(out.yaw_rate).tobytes() == np.float64(w).tobytes() and not out.rejected_non_finite
+
+
+def test_orca_planner_geometry_helpers_equal_their_array_definitions() -> None:
+    """``disc_segments`` (cached ring, no np.roll) and ``segment_distances`` (x / y arrays) of the
+    orca planner give the values of the definitions they replaced, bit for bit."""
+    from jppd_builtin.orca_planner import disc_segments, segment_distances
+
+    def old_disc_segments(discs, sides):
+        angles = 2 * np.pi * np.arange(sides) / sides
+        ring = np.stack([np.cos(angles), np.sin(angles)], axis=-1)
+        reach = discs[:, 2] / np.cos(np.pi / sides)
+        vertices = discs[:, None, :2] + reach[:, None, None] * ring[None]
+        return np.stack([vertices, np.roll(vertices, -1, axis=1)], axis=2).reshape(-1, 2, 2)
+
+    def old_segment_distances(point, segments):
+        a, b = segments[:, 0], segments[:, 1]
+        ab = b - a
+        denom = np.maximum(np.sum(ab * ab, axis=1), 1e-12)
+        t = np.clip(np.sum((point - a) * ab, axis=1) / denom, 0.0, 1.0)
+        return np.linalg.norm(a + t[:, None] * ab - point, axis=1)
+
+    rng = np.random.default_rng(3)
+    for trial in range(300):
+        d = int(rng.integers(1, 4))
+        discs = np.column_stack([rng.normal(size=(d, 2)) * 5, rng.uniform(0.1, 1.0, d)])
+        sides = int(rng.integers(3, 20))
+        got, want = disc_segments(discs, sides), old_disc_segments(discs, sides)
+        assert got.tobytes() == want.tobytes() and got.shape == want.shape
+        segs = rng.normal(size=(int(rng.integers(0, 30)), 2, 2)) * 6
+        if len(segs) > 1:
+            segs[0, 1] = segs[0, 0]  # zero length
+            segs[1, :, 1] = 0.0
+        point = rng.normal(size=2) * 4
+        assert segment_distances(point, segs).tobytes() == old_segment_distances(point, segs).tobytes()
+    assert disc_segments(np.zeros((0, 3)), 12).shape == (0, 2, 2)
+
+
+def test_ground_truth_history_equals_the_row_by_row_fill() -> None:
+    """The tracker's (N, H, 2) history built in one array equals the row-by-row fill it replaced."""
+    from collections import deque
+
+    from jppd_builtin.ground_truth import history_array
+
+    rng = np.random.default_rng(4)
+    for trial in range(200):
+        H = int(rng.integers(1, 10))
+        pasts = [deque((rng.normal(size=2) for _ in range(int(rng.integers(1, H + 1)))), maxlen=H)
+                 for _ in range(int(rng.integers(1, 12)))]
+        want = np.zeros((len(pasts), H, 2))
+        want_valid = np.zeros((len(pasts), H), bool)
+        for row, dq in enumerate(pasts):
+            past = np.array(dq)
+            want[row, H - len(past):] = past
+            want[row, : H - len(past)] = past[0]
+            want_valid[row, H - len(past):] = True
+        got, got_valid = history_array(pasts, H)
+        assert got.tobytes() == want.tobytes() and got.shape == want.shape
+        assert got_valid.dtype == bool and np.array_equal(got_valid, want_valid)
