@@ -16,6 +16,13 @@ from jppd_core.sim import simulator_fingerprint
 # current fingerprint -> {older fingerprint: the commit it was checked at, and against}
 IDENTICAL_EPISODES: dict[str, dict[str, str]] = {
     "2a01a1367891a242": {"72593dfbfa1ef5f4": "de83da2, checked against 9ac6a6c on 2026-12-21 (issue 18)"},
+    # issue 18 item 1, the one-row ORCA and the actuator on Python floats (9b320a1): all 16 cases
+    # identical against 69dd11a and against 6d4458c (both 2a01a1367891a242); 72593dfbfa1ef5f4
+    # through 2a01a1367891a242's own entry.
+    "7ebfb9140ff45159": {
+        "2a01a1367891a242": "9b320a1, checked against 69dd11a and 6d4458c on 2026-12-21 (issue 18)",
+        "72593dfbfa1ef5f4": "9b320a1 = 2a01a1367891a242 (checked as above) = 72593dfbfa1ef5f4 (de83da2's entry)",
+    },
 }
 
 
