@@ -137,10 +137,72 @@ def orca_velocities(
 
     s_lines = _static_lines(pos[rows_], rad[rows_], vmax_r, segments, segment_visible, rows_, static_time_horizon, dt)
     a_lines = _agent_lines(pos_a, vel_a, rad_a, perc, resp, agents, me, time_horizon, dt, max_neighbours)
+    vx, vy = _solve_rows(s_lines, a_lines, rows_.size, vmax_r, pref_r)
+    out[rows_, 0] = vx
+    out[rows_, 1] = vy
+    return out
+
+
+def _solve_rows(s_lines, a_lines, m, vmax_r, pref_r) -> tuple[np.ndarray, np.ndarray]:
+    """The clipped LP solution of each of the M rows from its static and agent lines.
+
+    Each row's linear program runs in Python floats (``_one_lp2``, ``_one_clip``: the array path's
+    operations, line order and ties); the rows it does not reproduce bit for bit (LP3, a +0 / -0
+    bound tie, lines not finite or huge) go the array path (``_solve_padded``), which computes each
+    row alone whatever the other rows are. ``tests/sim/test_batched.py`` checks the two agree.
+    """
+    res = _scalar_rows(s_lines, a_lines, m, vmax_r, pref_r)
+    if res is None:
+        return _solve_padded(s_lines, a_lines, m, vmax_r, pref_r, None)
+    vx, vy, rest = res
+    if rest:
+        sub = np.array(rest)
+        bx, by = _solve_padded(s_lines, a_lines, m, vmax_r, pref_r, sub)
+        vx[sub], vy[sub] = bx, by
+    return vx, vy
+
+
+def _scalar_rows(s_lines, a_lines, m, vmax_r, pref_r):
+    """``_solve_rows``' scalar part: (vx, vy, rows left to the array path), or None when any line,
+    speed limit or preferred velocity is not finite or huge (then every row goes the array path)."""
+    parts = [p for p in (s_lines, a_lines) if p[0]]
+    flat = [vmax_r, pref_r.ravel()]
+    for p in parts:
+        flat += p[3:]
+    if not np.abs(np.concatenate(flat)).max() < _BIG:  # (NaN compares False: the array path)
+        return None
+    # The valid slots are row-major: a row's lines are a slice of each part, static ones first.
+    cut = np.arange(m + 1)
+    groups = []
+    for p in (s_lines, a_lines):
+        if p[0]:
+            groups.append((list(zip(p[3].tolist(), p[4].tolist(), p[5].tolist(), p[6].tolist())),
+                           p[1].searchsorted(cut).tolist()))
+        else:
+            groups.append(([], [0] * (m + 1)))
+    (s_all, s_at), (a_all, a_at) = groups
+    vms = vmax_r.tolist()
+    opt = pref_r.tolist()
+    vx, vy = np.empty(m), np.empty(m)
+    rest = []
+    for r in range(m):
+        vm = vms[r]
+        s0, s1 = s_at[r], s_at[r + 1]
+        lines = s_all[s0:s1] + a_all[a_at[r]:a_at[r + 1]]
+        try:
+            x, y = _one_lp(lines, s1 - s0, vm, opt[r][0], opt[r][1])
+            vx[r], vy[r] = _one_clip(x, y, vm)
+        except (_Fallback, ZeroDivisionError, ValueError, OverflowError):
+            rest.append(r)
+    return vx, vy, rest
+
+
+def _solve_padded(s_lines, a_lines, m, vmax_r, pref_r, sub):
+    """The array path: the rows ``sub`` (None: all M) solved on padded (rows, L) line arrays."""
     n_static, n_agent = s_lines[0], a_lines[0]
     # One (M, L) line array each, static lines in the leading columns, masked slots holding the
     # finite unit line (0, 0) + t (1, 0); each part's valid slots lead its columns.
-    m, n_lines = rows_.size, n_static + n_agent
+    n_lines = n_static + n_agent
     px, py, dy = np.zeros(m * n_lines), np.zeros(m * n_lines), np.zeros(m * n_lines)
     dx = np.ones(m * n_lines)
     valid = np.zeros(m * n_lines, dtype=bool)
@@ -150,12 +212,11 @@ def orca_velocities(
             px[at], py[at], dx[at], dy[at] = part[3], part[4], part[5], part[6]
             valid[at] = True
     shape = (m, n_lines)
-    vx, vy = _solve_lp(px.reshape(shape), py.reshape(shape), dx.reshape(shape), dy.reshape(shape),
-                       valid.reshape(shape), n_static, vmax_r, pref_r[:, 0], pref_r[:, 1])
-    vx, vy = _clip_speed(vx, vy, vmax_r)
-    out[rows_, 0] = vx
-    out[rows_, 1] = vy
-    return out
+    px, py, dx, dy, valid = (a.reshape(shape) for a in (px, py, dx, dy, valid))
+    if sub is not None:  # each row's arithmetic is its own: the same whatever other rows are there
+        px, py, dx, dy, valid, vmax_r, pref_r = (a[sub] for a in (px, py, dx, dy, valid, vmax_r, pref_r))
+    vx, vy = _solve_lp(px, py, dx, dy, valid, n_static, vmax_r, pref_r[:, 0], pref_r[:, 1])
+    return _clip_speed(vx, vy, vmax_r)
 
 
 # ------------------------------------------------------------------------------- one row
@@ -200,10 +261,8 @@ def _one_row(pos, rad, pref, vmax, segments, segment_visible, row, pos_a, vel_a,
         n_static = len(lines)
         lines += _one_agent(pos_a, vel_a, rad_a, perc, resp, ids, me, time_horizon, dt, max_neighbours)
         ox, oy = pref.tolist()
-        res = _one_lp2(lines, vm, ox, oy)
-        if res is None:
-            return None  # linearProgram3: the array path
-        return _one_clip(res[0], res[1], vm)
+        x, y = _one_lp(lines, n_static, vm, ox, oy)
+        return _one_clip(x, y, vm)
     except (_Fallback, ZeroDivisionError, ValueError, OverflowError):
         return None
 
@@ -318,8 +377,8 @@ def _one_agent(pos, vel, rad, perc, resp, ids, me, time_horizon, dt, max_neighbo
     return out
 
 
-def _one_lp1(lines, k, radius, optx, opty):
-    """``_lp1_all``'s answer for line k of one row (direction_opt False): (ok, x, y)."""
+def _one_lp1(lines, k, radius, optx, opty, direction_opt=False):
+    """``_lp1_all``'s answer for line k of one row: (ok, x, y)."""
     pxk, pyk, dxk, dyk = lines[k]
     dot = pxk * dxk + pyk * dyk
     disc = dot * dot + radius * radius - (pxk * pxk + pyk * pyk)
@@ -349,25 +408,73 @@ def _one_lp1(lines, k, radius, optx, opty):
     t_right = t_right if t_right < hi else hi  # np.minimum(a, b) is a if a < b else b
     t_left = t_left if t_left > lo else lo  # np.maximum(a, b) is a if a > b else b
     ok = ok and not (t_left > t_right)
-    t = dxk * (optx - pxk) + dyk * (opty - pyk)
-    t = t_left if t < t_left else (t_right if t > t_right else t)
+    if direction_opt:
+        t = t_right if optx * dxk + opty * dyk > 0.0 else t_left
+    else:
+        t = dxk * (optx - pxk) + dyk * (opty - pyk)
+        t = t_left if t < t_left else (t_right if t > t_right else t)
     return ok, pxk + t * dxk, pyk + t * dyk
 
 
-def _one_lp2(lines, radius, optx, opty):
-    """``_lp2`` of one row (direction_opt False): (x, y), or None when a line's LP1 fails."""
-    o_sq = optx * optx + opty * opty
-    if o_sq > radius * radius:
-        norm = math.sqrt(o_sq)
-        rx, ry = (optx / norm) * radius, (opty / norm) * radius
+def _one_lp2(lines, radius, optx, opty, direction_opt=False):
+    """``_lp2`` of one row: (x, y, the index of the line whose LP1 failed, len(lines) when none)."""
+    if direction_opt:
+        rx, ry = optx * radius, opty * radius
     else:
-        rx, ry = optx, opty
+        o_sq = optx * optx + opty * opty
+        if o_sq > radius * radius:
+            norm = math.sqrt(o_sq)
+            rx, ry = (optx / norm) * radius, (opty / norm) * radius
+        else:
+            rx, ry = optx, opty
     for k, (px, py, dx, dy) in enumerate(lines):
         if (dx * (py - ry) - dy * (px - rx)) > 0.0:
-            ok, x, y = _one_lp1(lines, k, radius, optx, opty)
+            ok, x, y = _one_lp1(lines, k, radius, optx, opty, direction_opt)
             if not ok:
-                return None
+                return rx, ry, k
             rx, ry = x, y
+    return rx, ry, len(lines)
+
+
+def _one_lp3(lines, n_static, begin, radius, rx, ry):
+    """``_lp3`` of one row from its failing line ``begin``: (x, y). The lines of one projection are
+    the row's static lines, then each agent line before the violated one that is kept, in order
+    (``_lp3``'s valid slots of ``keep``)."""
+    distance = 0.0
+    for i in range(begin, len(lines)):
+        pkx, pky, dkx, dky = lines[i]
+        if not (dkx * (pky - ry) - dky * (pkx - rx)) > distance:
+            continue
+        proj = lines[:n_static]
+        for j in range(n_static, i):
+            qx, qy, ex, ey = lines[j]
+            det = dkx * ey - dky * ex
+            if abs(det) <= _PARALLEL_EPS:
+                if (dkx * ex + dky * ey) > 0.0:
+                    continue  # parallel, the same way: no line
+                lx = 0.5 * (pkx + qx)
+                ly = 0.5 * (pky + qy)
+            else:
+                tt = (ex * (pky - qy) - ey * (pkx - qx)) / det
+                lx = pkx + tt * dkx
+                ly = pky + tt * dky
+            gx = ex - dkx
+            gy = ey - dky
+            g_len = math.sqrt(gx * gx + gy * gy)
+            g = g_len if g_len > 0.0 else 1.0
+            proj.append((lx, ly, gx / g, gy / g))
+        x, y, fail = _one_lp2(proj, radius, -dky, dkx, True)
+        if fail >= len(proj):  # a failure here is floating-point noise (RVO2): keep the result
+            rx, ry = x, y
+        distance = dkx * (pky - ry) - dky * (pkx - rx)
+    return rx, ry
+
+
+def _one_lp(lines, n_static, radius, optx, opty):
+    """``_solve_lp`` of one row: linearProgram2, then linearProgram3 where it fails."""
+    rx, ry, fail = _one_lp2(lines, radius, optx, opty)
+    if fail < len(lines):
+        rx, ry = _one_lp3(lines, n_static, fail, radius, rx, ry)
     return rx, ry
 
 

@@ -268,3 +268,93 @@ def test_ground_truth_history_equals_the_row_by_row_fill() -> None:
         got, got_valid = history_array(pasts, H)
         assert got.tobytes() == want.tobytes() and got.shape == want.shape
         assert got_valid.dtype == bool and np.array_equal(got_valid, want_valid)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_orca_many_rows_scalar_lp_equals_the_array_path(seed: int, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Many rows (the participants' call): each row's linear program on Python floats, LP3 included,
+    gives the array path's velocity bit for bit (bytes compared, a zero's sign too); crowded and
+    coincident agents, zero velocities and speed limits, infeasible programs (LP3) among them."""
+    import jppd_core.sim.orca as orca
+
+    rng = np.random.default_rng(100 + seed)
+    counts = {"rows": 0, "lp3": 0, "lp3_inner_fail": 0, "fallback": 0}
+    real_lp, real_lp3, real_lp2 = orca._one_lp, orca._one_lp3, orca._one_lp2
+
+    def counting_lp(*a):
+        counts["rows"] += 1
+        try:
+            return real_lp(*a)
+        except orca._Fallback:
+            counts["fallback"] += 1
+            raise
+
+    def counting_lp3(*a):
+        counts["lp3"] += 1
+        return real_lp3(*a)
+
+    def counting_lp2(lines, radius, optx, opty, direction_opt=False):
+        out = real_lp2(lines, radius, optx, opty, direction_opt)
+        counts["lp3_inner_fail"] += direction_opt and out[2] < len(lines)
+        return out
+
+    monkeypatch.setattr(orca, "_one_lp", counting_lp)
+    monkeypatch.setattr(orca, "_one_lp3", counting_lp3)
+    monkeypatch.setattr(orca, "_one_lp2", counting_lp2)
+    real_rows = orca._scalar_rows
+    trials = 500
+    for trial in range(trials):
+        case = _orca_case(rng, trial)
+        n = case["positions"].shape[0]
+        if trial % 3 == 0:  # a crowd inside each other's discs: infeasible programs
+            case["positions"] = rng.random((n, 2)) * 0.6
+            case["max_speeds"] = rng.uniform(0.0, 0.5, n)
+        if trial % 8 == 0:
+            case["velocities"] = np.zeros((n, 2))
+            case["pref_velocities"] = np.zeros((n, 2))
+        active = rng.random(n) < 0.9 if trial % 4 == 1 else None
+        rows = rng.random(n) < 0.7 if trial % 2 else None
+        monkeypatch.setattr(orca, "_scalar_rows", real_rows)
+        monkeypatch.setattr(orca, "_one_row", lambda *a, **k: None)  # one row: the many-row path too
+        got = orca_velocities(**case, active=active, rows=rows)
+        monkeypatch.setattr(orca, "_scalar_rows", lambda *a: None)  # the array path
+        want = orca_velocities(**case, active=active, rows=rows)
+        assert got.tobytes() == want.tobytes(), trial
+    assert counts["rows"] > 2000
+    assert counts["lp3"] > 200 and counts["lp3_inner_fail"] > 0  # infeasible rows, LP3's noise case too
+    assert counts["fallback"] > 0  # rows with a +0 / -0 bound tie went the array path beside scalar rows
+
+
+def test_orca_scalar_lp3_equals_the_array_lp3_on_degenerate_lines() -> None:
+    """``_one_lp`` against ``_solve_lp`` on hand-made line sets: parallel and anti-parallel lines,
+    lines on exact grid values (ties, +0 / -0), a zero speed limit, all-infeasible agent lines."""
+    import jppd_core.sim.orca as orca
+
+    rng = np.random.default_rng(7)
+    done = lp3 = 0
+    for trial in range(3000):
+        n_s = int(rng.integers(0, 3))
+        n_a = int(rng.integers(1, 7))
+        n = n_s + n_a
+        ang = rng.choice([0.0, 0.5, 1.0, 1.5, 2.0, 3.0], n) * np.pi / 2 if trial % 2 else rng.random(n) * 2 * np.pi
+        d = np.column_stack([np.cos(ang), np.sin(ang)])
+        if trial % 3 == 0:
+            d = np.round(d, 0) + 0.0  # exact unit axes
+        p = rng.normal(size=(n, 2)) * rng.choice([0.1, 0.5, 2.0])
+        if trial % 5 == 0:
+            p = np.round(p, 0) * rng.choice([0.0, -0.0, 1.0])
+        if trial % 7 == 0 and n > 1:
+            p[1], d[1] = p[0], -d[0]  # an anti-parallel pair on one line
+        radius = float(rng.choice([0.0, 0.3, 1.0, 1.5]))
+        opt = rng.normal(size=2) * rng.choice([0.0, 1.0, 3.0])
+        lines = [tuple(map(float, (p[i, 0], p[i, 1], d[i, 0], d[i, 1]))) for i in range(n)]
+        try:
+            got = orca._one_lp(lines, n_s, radius, float(opt[0]), float(opt[1]))
+        except orca._Fallback:
+            continue
+        done += 1
+        lp3 += orca._one_lp2(lines, radius, float(opt[0]), float(opt[1]))[2] < n
+        arr = [np.array([[v[c] for v in lines]]) for c in range(4)]
+        wx, wy = orca._solve_lp(*arr, np.ones((1, n), bool), n_s, np.array([radius]), opt[:1], opt[1:])
+        assert np.array(got).tobytes() == np.array([wx[0], wy[0]]).tobytes(), trial
+    assert done > 2500 and lp3 > 500
