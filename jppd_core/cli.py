@@ -185,12 +185,29 @@ def plugin_commands() -> dict[str, object]:
 
 
 def _run_plugin_command(name: str, entry: object, argv: list[str], show_traceback: bool) -> int:
+    from jppd_core.registry import missing_extra
+
+    dist = getattr(entry, "dist", None)
+    package = str(getattr(entry, "value", "")).split(".")[0].split(":")[0]
+    prefer = package.removeprefix("jppd_")  # jppd_joint.training.cli -> the [joint] extra
     try:
         func = entry.load()  # type: ignore[attr-defined]
     except ImportError as exc:
-        print(f"jppd {name}: the plugin providing this command failed to import: {exc}", file=sys.stderr)
+        extra = missing_extra(exc, dist, prefer)
+        print(f"jppd {name}: " + (extra or f"the plugin providing this command failed to import: {exc}"),
+              file=sys.stderr)
         return 2
-    return _guarded(lambda: func(argv), show_traceback)
+
+    def call() -> int:
+        try:
+            return int(func(argv) or 0)
+        except ImportError as exc:  # a heavy dependency imported when the command needs it
+            extra = missing_extra(exc, dist, prefer)
+            if extra is None or show_traceback:
+                raise
+            raise errors.UserError(f"jppd {name}: {extra}") from exc
+
+    return _guarded(call, show_traceback)
 
 
 def _guarded(call, show_traceback: bool) -> int:

@@ -16,6 +16,12 @@ Loading policy (SAFETY.md rule 8):
 - a plugin that fails to import, or whose registration hook raises or returns malformed records,
   is recorded in ``Registry.failed`` and reported by a warning line naming it and the exception;
   the others still load;
+- a plugin that cannot import a dependency its distribution declares in an extra (``torch`` of
+  ``jppd[joint]``) is not broken but not installed in full: it goes to ``Registry.skipped`` with
+  one line naming the extra (``needs the [joint] extra: pip install 'jppd[joint]'``), logged at
+  INFO, and that line is what the user sees when asking for one of its components. A component
+  whose factory meets such a missing module (the jppd plugins import torch, casadi, osqp and
+  filterpy only when a component is built) raises ``RegistryError`` with the same line;
 - a misspelled hook implementation (``pm.check_pending``), two providers of one name within a
   kind, or two plugins with one name raise ``RegistryError`` naming what clashes.
 
@@ -25,8 +31,10 @@ There is no global registry: ``Registry.load()`` (or ``default_registry()``) bui
 from __future__ import annotations
 
 import difflib
+import importlib.util
 import logging
 import os
+import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, fields, is_dataclass
 from importlib import import_module, metadata
@@ -111,6 +119,45 @@ def _short(value: Any, limit: int = 60) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
+_REQ_NAME = re.compile(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)")
+_EXTRA_MARKER = re.compile(r"extra\s*==\s*[\"']([^\"']+)[\"']")
+
+
+def _top_module(exc: BaseException) -> str | None:
+    name = getattr(exc, "name", None)
+    return name.split(".")[0] if isinstance(name, str) and name else None
+
+
+def missing_extra(exc: BaseException, dist: Any, prefer: str | None = None) -> str | None:
+    """The line telling which extra of ``dist`` provides the module ``exc`` (an ImportError) misses.
+
+    ``dist`` is the plugin's ``importlib.metadata.Distribution`` (None: unknown). The missing
+    module's top-level name is matched against the requirements of each extra of ``dist``
+    (``torch>=2.10; extra == "joint"``); ``prefer`` (the plugin's name) picks among several extras
+    that provide it, else the first by name, ``all`` last. Returns None when no extra provides it:
+    then the import error is a bug, not a missing install, and is reported as such.
+    """
+    module = _top_module(exc) if isinstance(exc, ImportError) else None
+    if module is None or dist is None or importlib.util.find_spec(module) is not None:
+        return None  # no module name, no declared extras, or the module is there and broke inside
+    try:
+        requires = dist.requires or []
+        dist_name = dist.metadata["Name"] or DISTRIBUTION
+    except Exception:
+        return None
+    extras: set[str] = set()
+    for line in requires:
+        req, _, marker = line.partition(";")
+        name = _REQ_NAME.match(req)
+        if name is not None and _canonical(name.group(1)) == _canonical(module):
+            extras.update(_EXTRA_MARKER.findall(marker))
+    if not extras:
+        return None
+    pick = prefer if prefer in extras else sorted(extras, key=lambda e: (e == "all", e))[0]
+    return (f"needs the [{pick}] extra, which is not installed (No module named {module!r}): "
+            f"pip install '{dist_name}[{pick}]'")
+
+
 class _PluginBroken(Exception):
     """A plugin's registration hook raised or returned malformed records."""
 
@@ -127,6 +174,7 @@ class Registry:
         self.skipped: dict[str, str] = {}  # plugin name -> why it was not loaded (allow/block)
         self.warnings: list[str] = []  # every warning line reported while loading
         self.first_party: set[str] = set()  # plugins shipped in the jppd distribution itself
+        self._dists: dict[str, Any] = {}  # plugin name -> its distribution (for the extras it declares)
 
     # ------------------------------------------------------------------------------- loading
     @classmethod
@@ -233,13 +281,19 @@ class Registry:
         self.loaded.pop(name, None)
 
     def _load_entry_point(self, ep: Any) -> None:
+        dist = _dist_of(ep)
         try:
             obj = ep.load()
         except (Exception, SystemExit) as e:  # a broken plugin must not take the program down
+            extra = missing_extra(e, dist, prefer=ep.name)
+            if extra is not None:  # not broken: installed without its extra
+                self.skipped[ep.name] = extra
+                log.info("jppd: plugin %r is not loaded: it %s", ep.name, extra)
+                return
             self._fail(ep.name, f"importing {ep.value} raised {type(e).__name__}: {e}")
             return
+        self._dists[ep.name] = dist
         self.register_plugin(obj, ep.name, origin=_origin(ep))
-        dist = _dist_of(ep)
         if ep.name in self.loaded and dist is not None and _canonical(dist.metadata["Name"] or "") == DISTRIBUTION:
             self.first_party.add(ep.name)
 
@@ -393,7 +447,7 @@ class Registry:
         for plugin, why in sorted(self.failed.items()):
             lines.append(f"Plugin {plugin!r} failed to load: {why}")
         for plugin, why in sorted(self.skipped.items()):
-            lines.append(f"Plugin {plugin!r} was not loaded: {why}")
+            lines.append(f"Plugin {plugin!r} was not loaded: {'it ' + why if why.startswith('needs ') else why}")
         lines.append("`jppd plugins` lists every registered component.")
         raise RegistryError(lines)
 
@@ -460,6 +514,12 @@ class Registry:
             obj = info.factory(params, context)
         except JppdError:
             raise
+        except ImportError as e:
+            extra = missing_extra(e, self._dists.get(provider), prefer=provider)
+            if extra is None:
+                raise RegistryError(f"{where}: building {kind} {spec.type!r} (plugin {provider!r}) raised "
+                                    f"{type(e).__name__}: {e}") from e
+            raise RegistryError(f"{where}: {kind} {spec.type!r} (plugin {provider!r}) {extra}") from e
         except Exception as e:
             raise RegistryError(
                 f"{where}: building {kind} {spec.type!r} (plugin {provider!r}) raised "
@@ -512,4 +572,5 @@ __all__ = [
     "RegisteredComponent",
     "Registry",
     "default_registry",
+    "missing_extra",
 ]

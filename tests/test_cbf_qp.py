@@ -9,9 +9,11 @@ import dataclasses
 import math
 from pathlib import Path
 
-import cvxpy as cp
 import numpy as np
 import pytest
+
+pytest.importorskip("osqp", reason="needs the [cbf] extra (osqp)")
+cp = pytest.importorskip("cvxpy", reason="needs cvxpy (the [test] extra)")
 
 from jppd_cbf import scenes
 from jppd_cbf.cbf_qp import CbfQpFilter

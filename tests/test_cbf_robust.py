@@ -14,6 +14,8 @@ import math
 import numpy as np
 import pytest
 
+pytest.importorskip("osqp", reason="needs the [cbf] extra (osqp)")
+
 from jppd_cbf import barriers as bar
 from jppd_cbf import exact2d, scenes
 from jppd_cbf.cbf_qp import CbfQpFilter

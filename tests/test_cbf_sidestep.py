@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+pytest.importorskip("osqp", reason="needs the [cbf] extra (osqp)")
 from jppd_cbf import scenes
 from jppd_cbf.cbf_qp import CbfQpFilter
 from jppd_cbf.sidestep import sidestep

@@ -7,7 +7,8 @@ from itertools import pairwise
 
 import numpy as np
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="needs the [ethucy] extra (torch)")
 
 from jppd_ethucy.mmd import mmd2, mmd2_numpy, stats_mmd2, trajectory_statistics
 

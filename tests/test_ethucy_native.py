@@ -7,7 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="needs the [ethucy] extra (torch)")
 
 from ethucy_scenes import write_walkers
 from jppd_core.errors import UserError

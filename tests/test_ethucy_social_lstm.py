@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
+
+torch = pytest.importorskip("torch", reason="needs the [ethucy] extra (torch)")
 
 from jppd_core import cli
 from jppd_core.errors import UserError

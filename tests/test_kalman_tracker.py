@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytest.importorskip("filterpy", reason="needs the [kalman] extra (filterpy)")
+
 from jppd_core.config import ComponentSpec
 from jppd_core.errors import ClockError
 from jppd_core.loop import ClosedLoop, build_stack

@@ -68,6 +68,7 @@ import numpy as np
 import torch
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from jppd_core.checkpoints import checkpoint_dir
 from jppd_core.errors import UserError
 from jppd_core.sim.recorded import Recording
 from jppd_joint import flow
@@ -84,7 +85,8 @@ from .windows import OBS_STEPS, PRED_STEPS, ObservedWindows, Windows, backward_v
 
 FORMAT = "jppd-ethucy-diffusion/1"
 ROLES: dict[str, Literal["predictor", "joint"]] = {"diffusion_predictor": "predictor", "jppd": "joint"}
-DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+# JPPD_CHECKPOINT_DIR's jppd_ethucy/checkpoints if set, else the clone's (jppd_core.checkpoints)
+DEFAULT_CHECKPOINT_DIR = checkpoint_dir("jppd_ethucy", Path(__file__).resolve().parent)
 TRAIN_COMMAND = "python benchmarks/train_ethucy_diffusion.py --data DIR --scene SPLIT --model {model}"
 DT = 0.4  # [s] between annotated steps
 PEDESTRIAN_RADIUS = 0.25  # [m] the recordings give none; the replay's default body radius

@@ -49,6 +49,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 from torch import nn
 from torch.nn import functional as F
 
+from jppd_core.checkpoints import checkpoint_dir
 from jppd_core.errors import UserError
 from jppd_core.sim.recorded import Recording
 from jppd_joint.checkpoint import sha256_of
@@ -57,7 +58,8 @@ from .sidecar import read_verified
 from .windows import ObservedWindows, Windows, make_windows
 
 FORMAT = "jppd-ethucy-social-lstm/1"
-DEFAULT_CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
+# JPPD_CHECKPOINT_DIR's jppd_ethucy/checkpoints if set, else the clone's (jppd_core.checkpoints)
+DEFAULT_CHECKPOINT_DIR = checkpoint_dir("jppd_ethucy", Path(__file__).resolve().parent)
 TRAIN_COMMAND = "python benchmarks/train_ethucy_predictor.py --data DIR --scene SPLIT"
 PREDICT_CHUNK = 8192  # rows (windows x samples) rolled out at once: bounds memory
 

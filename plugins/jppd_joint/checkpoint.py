@@ -26,6 +26,7 @@ import torch
 from pydantic import ValidationError
 from torch import nn
 
+from jppd_core.checkpoints import relative_key
 from jppd_core.errors import UserError
 from jppd_joint.checkpoint_manifest import SHIPPED_SHA256
 from jppd_joint.model import CDiT
@@ -72,12 +73,10 @@ _SHA256 = re.compile(r"[0-9a-f]{64}")
 
 
 def shipped_sha256(path: str | Path) -> str | None:
-    """The in-code sha256 of a shipped checkpoint (``plugins/<package>/checkpoints/<file>``), else None."""
-    try:
-        key = Path(path).resolve().relative_to(PLUGINS_ROOT).as_posix()
-    except ValueError:
-        return None
-    return SHIPPED_SHA256.get(key)
+    """The in-code sha256 of a shipped checkpoint (``plugins/<package>/checkpoints/<file>``, or the
+    same layout under a root of ``JPPD_CHECKPOINT_DIR``: ``jppd_core.checkpoints``), else None."""
+    key = relative_key(path, PLUGINS_ROOT)
+    return SHIPPED_SHA256.get(key) if key is not None else None
 
 
 def verify_checkpoint(path: str | Path, expect_sha256: str | None = None, trust: bool = False,

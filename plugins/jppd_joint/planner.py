@@ -43,6 +43,7 @@ import numpy as np
 import torch
 
 from jppd_core.adapters import trajectory_to_command
+from jppd_core.checkpoints import find_checkpoint
 from jppd_core.errors import UserError
 from jppd_core.interfaces import ComponentContext, Planner
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
@@ -59,15 +60,10 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 
 
 def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Path:
-    """A bare file name is looked up in the package's shipped checkpoints."""
-    p = Path(name)
-    if p.is_file():
-        return p
-    shipped = CHECKPOINT_DIR / name
-    if shipped.is_file():
-        return shipped
-    raise UserError([f"{key}: {name} not found (nor in {CHECKPOINT_DIR}); train one with "
-                     f"`jppd train configs/train_jppd.yaml` (docs/jppd.md)"])
+    """A path, or a bare file name looked up in ``JPPD_CHECKPOINT_DIR``'s ``jppd_joint/checkpoints``
+    and then the clone's shipped checkpoints (``jppd_core.checkpoints.find_checkpoint``)."""
+    return find_checkpoint(name, "jppd_joint", CHECKPOINT_DIR.parent, key,
+                           hint="train one with `jppd train configs/train_jppd.yaml` (docs/jppd.md)")
 
 
 def trusts_checkpoints(params: Any, context: ComponentContext) -> bool:

@@ -16,7 +16,8 @@ from jppd_core.errors import UserError
 try:
     from filterpy.kalman import KalmanFilter
 except ImportError as exc:  # reported by the registry as a failed plugin, with what to do
-    raise UserError("the kalman tracker needs filterpy: pip install 'filterpy>=1.4'") from exc
+    raise UserError("tracker 'kalman' (plugin 'kalman') needs the [kalman] extra, which is not installed "
+                    "(No module named 'filterpy'): pip install 'jppd[kalman]'") from exc
 
 H_POSITION = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # z = (x, y)
 

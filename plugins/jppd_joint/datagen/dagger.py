@@ -30,6 +30,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from jppd_core.checkpoints import find_checkpoint
 from jppd_core.config import ComponentSpec
 from jppd_core.errors import ComponentFailure, UserError
 from jppd_core.interfaces import Planner
@@ -301,11 +302,10 @@ def _settings(checkpoint: str | Path, seed_base: int, noise: float, label_every:
         problems.append(f"--time-limit-cap: expected a positive number of seconds, got {time_limit_cap}")
     problems += [f"--families: unknown family {f!r}; known: {', '.join(FAMILIES)}"
                  for f in families or () if f not in FAMILIES]
-    ckpt = Path(checkpoint)
-    if not ckpt.is_file() and (CHECKPOINT_DIR / str(checkpoint)).is_file():
-        ckpt = CHECKPOINT_DIR / str(checkpoint)  # a bare name: a shipped checkpoint
-    if not ckpt.is_file():
-        problems.append(f"--checkpoint: {checkpoint}: file not found")
+    try:  # a bare name: a shipped checkpoint (JPPD_CHECKPOINT_DIR, then the clone's)
+        ckpt = find_checkpoint(checkpoint, "jppd_joint", CHECKPOINT_DIR.parent, "--checkpoint")
+    except UserError as e:
+        problems.extend(e.lines)
         return None
     params = dict(planner_params or {})
     try:
