@@ -84,3 +84,42 @@ def sample(field: Field, z: torch.Tensor, steps: int, method: str = "euler",
             v2 = guided(y + h * v1, rho + h)
             y = y + 0.5 * h * (v1 + v2)
     return y
+
+
+StepField = Callable[[torch.Tensor, float, float], torch.Tensor]  # (y, rho, d) -> mean field over [rho, rho + d]
+ScaledGuide = Callable[[torch.Tensor, float, float], torch.Tensor]  # (y0_hat, rho, lambda) -> lambda * grad U
+
+
+def matched_guidance_scales(steps: int, lambda_max: float, rho0: float, reference_steps: int = 10) -> list[float]:
+    """lambda per step of a ``steps``-step sampler that applies the guidance of the ``reference_steps``
+    Euler flow: step s (rho in [s/S, (s+1)/S)) takes the sum of the reference's ``h_ref lambda(rho_j)``
+    over the reference steps j that start inside it, divided by its own h = 1/S, so the summed
+    guidance (sum of h lambda) is the reference's whatever S (1.0 at lambda_max 5, rho0 0.5)."""
+    h_ref, h = 1.0 / reference_steps, 1.0 / steps
+    scales = [0.0] * steps
+    for j in range(reference_steps):
+        s = min(int(j * steps // reference_steps), steps - 1)  # the step that holds rho_j = j h_ref, exactly
+        scales[s] += h_ref * guidance_scale(j * h_ref, lambda_max, rho0) / h
+    return scales
+
+
+def sample_shortcut(field: StepField, z: torch.Tensor, steps: int, guide: ScaledGuide | None = None,
+                    scales: list[float] | None = None) -> torch.Tensor:
+    """Integrate a shortcut model from rho = 0 to 1 in ``steps`` jumps of d = 1 / steps, one network
+    evaluation each: ``Y <- Y + d (u(Y, rho, d) - guide)``. ``guide(y0_hat, rho, lambda)`` is taken at
+    the clean estimate ``Y + (1 - rho) u`` (on the last step, the step's own end point) with
+    ``scales[s]`` (``matched_guidance_scales``); a step whose scale is 0 evaluates no guidance."""
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1 (found {steps})")
+    if scales is not None and len(scales) != steps:
+        raise ValueError(f"{len(scales)} guidance scales for {steps} steps")
+    d = 1.0 / steps
+    y = z
+    for s in range(steps):
+        rho = s * d
+        u = field(y, rho, d)
+        lam = scales[s] if scales is not None else 0.0
+        if guide is not None and lam != 0.0:
+            u = u - guide(clean_estimate(y, u, rho), rho, lam)
+        y = y + d * u
+    return y

@@ -130,6 +130,10 @@ class CDiT(nn.Module):
         self.time_emb = nn.Parameter(torch.zeros(k, d))  # agent_time layout only
         nn.init.normal_(self.time_emb, std=0.02)
         self.rho_mlp = mlp(d, d, d)
+        if cfg.shortcut:  # the step size's embedding; zero at first, so a student starts as its teacher
+            self.step_mlp = mlp(d, d, d)
+            nn.init.zeros_(self.step_mlp[2].weight)
+            nn.init.zeros_(self.step_mlp[2].bias)
         self.blocks = nn.ModuleList([Block(d, cfg.heads) for _ in range(cfg.blocks)])
         self.out_norm = nn.LayerNorm(d, elementwise_affine=False, eps=1e-6)
         self.out_ada = nn.Linear(d, 2 * d)
@@ -178,8 +182,12 @@ class CDiT(nn.Module):
         return self.encoder(cond, robot_valid)
 
     def denoise(self, y: torch.Tensor, t: torch.Tensor, enc: Encoding,
-                attn_valid: torch.Tensor | None = None) -> torch.Tensor:
-        """Field (flow) or noise estimate (ddpm) at y (B, A, K, 2) and time t (B,) in [0, 1]."""
+                attn_valid: torch.Tensor | None = None, step: torch.Tensor | None = None) -> torch.Tensor:
+        """Field (flow) or noise estimate (ddpm) at y (B, A, K, 2) and time t (B,) in [0, 1].
+
+        ``step`` (B,) (a ``shortcut`` model only; default 0): the step size d; the output is then the
+        mean field over [t, t + d] (d = 0: the instantaneous field).
+        """
         cfg = self.cfg
         b, a, k, _ = y.shape
         valid = enc.valid
@@ -191,6 +199,10 @@ class CDiT(nn.Module):
             x = torch.where(valid[:, :, None, None], x, self.null_future.expand_as(x))
             x = x.reshape(b, a * k, -1)
         mod = self.rho_mlp(sinusoidal(t, cfg.d_model)) + enc.global_
+        if cfg.shortcut:
+            mod = mod + self.step_mlp(sinusoidal(torch.zeros_like(t) if step is None else step, cfg.d_model))
+        elif step is not None:
+            raise ValueError("a step size goes with a shortcut model (ModelConfig.shortcut)")
         if attn_valid is None:
             attn_valid = self.attention_valid(valid)
         for blk in self.blocks:

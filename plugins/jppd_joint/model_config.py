@@ -28,6 +28,7 @@ class ModelConfig(BaseModel):
     | sigma_data | 1.0 | [m] scale of the displacement targets (set from the data) |
     | occ_hidden | 128 | DSPG occupancy MLP width |
     | ego_extras | () | optional ego features (ego_context.py): `route` (direction along the static shortest path), `rest` (time at rest), `progress` (time without progress to the goal) |
+    | shortcut | false | the network also reads the step size d of a sampler step (a shortcut model, Frans et al. 2024): made by distillation (`jppd train configs/distill_jppd.yaml`, training/distill.py) for the few-step `sampler: shortcut`; d = 0 is the flow's instantaneous field |
     | role | joint | `joint` (JPPD: every row generated), `predictor` (BLADE stage 1: participant rows only, the robot row absent), `planner` (BLADE stage 2: the robot row generated, participant rows given and frozen) |
     """
 
@@ -51,6 +52,7 @@ class ModelConfig(BaseModel):
     occ_hidden: int = Field(128, ge=8)
     role: Literal["joint", "predictor", "planner"] = "joint"
     ego_extras: tuple[Literal["route", "rest", "progress"], ...] = ()
+    shortcut: bool = False
 
     def feature_spec(self) -> FeatureSpec:
         return FeatureSpec(self.n_max, self.history, self.horizon, self.dt, self.grid, self.grid_resolution,

@@ -27,6 +27,7 @@ Parameters (``stack.planner.params``; the registered variants preset some):
 | keep_previous | false | the last selected plan, shifted one step, joins the samples as a candidate (a steady command) |
 | warm_start | false | start from the previous plan shifted one step, re-noised to `warm_rho` |
 | warm_rho | 0.5 | flow time of the warm start |
+| sampler | flow | `flow`: the flow integrated in `steps` (the reference); `shortcut`: a distilled shortcut checkpoint (default `jppd_shortcut.pt`, `jppd train configs/distill_jppd.yaml`) in `steps` jumps of 1 / steps, 1 to 16, one evaluation each, the reference's summed guidance spread over them (sampler.py) |
 | segment_steps | 5 | the executed segment: a holonomic base commands the mean velocity over its first steps |
 | threads | 1 | torch intra-op threads (more only on an otherwise idle machine: OpenMP threads spin under contention) |
 | seed_offset | 0 | added to the episode seed of the sampler's noise |
@@ -152,7 +153,7 @@ class JointPlanner(Planner):
                                     GuidanceSettings(p.guidance, p.lambda_max, p.rho0, p.guide_rows, p.guide_clip,
                                                      CostWeights(w_occ=1.0 if p.guide_occupancy else 0.0),
                                                      gradient=p.guide_grad),
-                                    p.ddpm_eta)
+                                    p.ddpm_eta, **shortcut_sampler(p, self.cfg, self.meta))
         # the selector's risk follows the guidance (the guidance ablations swap R too)
         self.selection = SelectionWeights(risk_over=p.risk_over, risk_groups=p.risk_groups,
                                           w_consistency=p.w_consistency,
@@ -305,6 +306,22 @@ class JointPlanner(Planner):
         out = np.zeros((self.cfg.n_max + 1, self.cfg.horizon, 2), np.float32)
         out[0] = shifted @ rot.T
         return out
+
+
+def shortcut_sampler(p: JointPlannerParams, cfg: ModelConfig, meta: Mapping[str, Any]) -> dict[str, str]:
+    """``JointSampler``'s ``sampler`` keyword for ``p.sampler`` (none for the default flow, which stays
+    the reference call); a shortcut needs a shortcut checkpoint distilled for ``p.steps``."""
+    if p.sampler == "flow":
+        return {}
+    key = "planner.params.checkpoint"
+    if not cfg.shortcut:
+        raise UserError([f"{key}: {p.checkpoint} is not a shortcut model; sampler shortcut needs one "
+                         f"(`jppd train configs/distill_jppd.yaml`), or use sampler flow"])
+    levels = (meta.get("distill") or {}).get("levels")
+    if levels and p.steps not in levels:
+        raise UserError([f"planner.params.steps: {p.steps}; {p.checkpoint} was distilled for steps "
+                         f"{', '.join(map(str, levels))}"])
+    return {"sampler": p.sampler}
 
 
 def fit_length(path: np.ndarray, k: int) -> np.ndarray:

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 
 class SamplingParams(BaseModel):
@@ -39,7 +39,34 @@ class JointPlannerParams(SamplingParams):
     warm_start: bool = False
     warm_rho: float = Field(0.5, ge=0, lt=1)
     segment_steps: int = Field(5, ge=1, le=64)
+    # flow: the flow integrated in `steps` (the reference); shortcut: a distilled shortcut checkpoint's
+    # few-step jumps (default checkpoint SHORTCUT_CHECKPOINT; sampler.py, training/distill.py)
+    sampler: Literal["flow", "shortcut"] = "flow"
 
+    @model_validator(mode="before")
+    @classmethod
+    def _shortcut_checkpoint(cls, data: Any) -> Any:
+        """``sampler: shortcut`` without a ``checkpoint`` loads the distilled default."""
+        if isinstance(data, dict) and data.get("sampler") == "shortcut" and "checkpoint" not in data:
+            data = {**data, "checkpoint": SHORTCUT_CHECKPOINT}
+        return data
+
+    @model_validator(mode="after")
+    def _shortcut_options(self) -> "JointPlannerParams":
+        if self.sampler == "shortcut":
+            if self.method != "euler":
+                raise ValueError(f"method: {self.method} goes with sampler flow; sampler shortcut takes "
+                                 "one evaluation per step (method euler)")
+            if self.warm_start:
+                raise ValueError("warm_start: sampler shortcut starts from noise (set warm_start false)")
+            if self.steps > SHORTCUT_MAX_STEPS:
+                raise ValueError(f"steps: {self.steps} with sampler shortcut; expected 1 to {SHORTCUT_MAX_STEPS} "
+                                 "(a few-step sampler; the flow is the reference at more)")
+        return self
+
+
+SHORTCUT_CHECKPOINT = "jppd_shortcut.pt"
+SHORTCUT_MAX_STEPS = 16
 
 HYBRID_KINDS = ("previous", "route", "mpc_cv")
 
@@ -63,6 +90,7 @@ class BladeParams(JointPlannerParams):
     predictor_checkpoint_sha256: str | None = Field(None, pattern=r"^[0-9a-fA-F]{64}$")
     predictor_steps: int | None = Field(None, ge=1, le=200)
     guidance: Literal["dspg", "fixed_repulsion", "none"] = "fixed_repulsion"
+    sampler: Literal["flow"] = "flow"  # no shortcut stages (yet)
 
 
 class DiffusionPredictorParams(SamplingParams):

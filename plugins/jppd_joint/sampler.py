@@ -9,6 +9,11 @@ per-cycle constants (``OccupancyHead.prepare``, kept in ``SampleSet.occupancy`` 
 selector); ``autograd`` differentiates the whole ``safety_cost`` (the reference; the samples it
 gives are those of the code before the analytic path, bit for bit). Both agree to float
 rounding (tests/test_guidance_gradients.py).
+
+Samplers (``JointSampler.sampler``): ``flow`` integrates the flow (``flow.sample``, S Euler steps by
+default: the reference); ``shortcut`` (a ``shortcut`` checkpoint, distilled from a flow teacher by
+training/distill.py) jumps 0 -> 1 in S steps of d = 1 / S (``flow.sample_shortcut``), with the
+reference's summed guidance spread over its steps (``flow.matched_guidance_scales``).
 """
 
 from __future__ import annotations
@@ -59,10 +64,16 @@ class JointSampler:
     """Encodes once and integrates the (guided) flow or DDPM sampler for M samples in one batch."""
 
     def __init__(self, model: JointModel, steps: int = 10, samples: int = 16, method: str = "euler",
-                 guidance: GuidanceSettings = GuidanceSettings(), ddpm_eta: float = 0.0):
+                 guidance: GuidanceSettings = GuidanceSettings(), ddpm_eta: float = 0.0, sampler: str = "flow"):
         self.model = model.eval()
         self.cfg = model.cfg
         self.steps, self.samples, self.method, self.guidance = steps, samples, method, guidance
+        if sampler not in ("flow", "shortcut"):
+            raise ValueError(f"unknown sampler {sampler!r}; expected flow or shortcut")
+        if sampler == "shortcut" and not (self.cfg.shortcut and self.cfg.objective == "flow"):
+            raise ValueError("sampler shortcut needs a shortcut checkpoint (ModelConfig.shortcut, made by "
+                             "`jppd train configs/distill_jppd.yaml`)")
+        self.sampler = sampler  # flow: ``flow.sample`` (the reference); shortcut: ``flow.sample_shortcut``
         self.ddpm_eta = ddpm_eta  # DDPM checkpoints only: 0 DDIM, 1 ancestral (ddpm.sample)
         self.last_guidance_s = 0.0  # [s] time spent in guidance during the last ``sample``
 
@@ -103,8 +114,9 @@ class JointSampler:
         prep = self.model.occ.prepare(encm) if g.kind == "dspg" and g.gradient == "analytic" else None
         self.last_guidance_s += time.perf_counter() - t_prep
 
-        def guide(y0_hat: torch.Tensor, rho: float) -> torch.Tensor:
-            lam = flow.guidance_scale(rho, g.lambda_max, g.rho0)
+        def guide(y0_hat: torch.Tensor, rho: float, lam: float | None = None) -> torch.Tensor:
+            if lam is None:
+                lam = flow.guidance_scale(rho, g.lambda_max, g.rho0)
             if lam == 0.0 or g.kind == "none":
                 return torch.zeros_like(y0_hat)
             t0 = time.perf_counter()
@@ -135,7 +147,15 @@ class JointSampler:
                         v[:, 1:] = 0.0  # given rows stay where they are
                     return v
 
-                y = flow.sample(field, z, self.steps, self.method, use_guide, rho_start)
+                if self.sampler == "shortcut":
+                    if warm is not None or frozen is not None:
+                        raise ValueError("sampler shortcut starts from noise: no warm start, no frozen rows")
+                    scales = flow.matched_guidance_scales(self.steps, g.lambda_max, g.rho0)
+                    y = flow.sample_shortcut(
+                        lambda yy, rho, d: net.denoise(yy, torch.full((m,), rho), encm, attn, torch.full((m,), d)),
+                        z, self.steps, use_guide, scales)
+                else:
+                    y = flow.sample(field, z, self.steps, self.method, use_guide, rho_start)
             else:
                 y = ddpm.sample(lambda yy, t: net.denoise(yy, torch.full((m,), t), encm, attn), z, self.steps,
                                 use_guide, self.ddpm_eta, generator)

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from jppd_core.errors import UserError
 from jppd_joint.model_config import ModelConfig
@@ -32,6 +32,34 @@ class LossConfig(BaseModel):
     robot_mask_rate: float = Field(0.15, ge=0, le=1)
     ego_velocity_dropout: float = Field(0.0, ge=0, le=1)  # share of windows trained without the robot's velocity
     occ_queries: int = Field(48, ge=4)
+
+
+class DistillConfig(BaseModel):
+    """``distill:`` (training/distill.py): a shortcut student of a flow-matching teacher.
+
+    | key | default | meaning |
+    |---|---|---|
+    | teacher | - | the teacher checkpoint (a path, or a shipped file name such as `jppd.pt`) |
+    | teacher_sha256, trust_teacher | null, false | its integrity, as `checkpoint_sha256` / `trust_checkpoint` |
+    | levels | [1, 2, 4] | sampler step counts S the student learns (jumps of d = 1 / S on the grid j / S) |
+    | teacher_steps | 10 | the reference's Euler steps: a jump of d takes ceil(teacher_steps d) teacher steps |
+    | flow_share | 0.2 | share of each batch that learns d = 0 (the teacher's instantaneous field) |
+    """
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    teacher: str = Field(min_length=1)
+    teacher_sha256: str | None = Field(None, pattern=r"^[0-9a-fA-F]{64}$")
+    trust_teacher: bool = False
+    levels: tuple[int, ...] = Field((1, 2, 4), min_length=1)
+    teacher_steps: int = Field(10, ge=1, le=200)
+    flow_share: float = Field(0.2, ge=0, le=1)
+
+    @field_validator("levels")
+    @classmethod
+    def _levels(cls, v: tuple[int, ...]) -> tuple[int, ...]:
+        if any(s < 1 or s > 16 for s in v):
+            raise ValueError(f"step counts 1 to 16 (found {list(v)})")
+        return v
 
 
 class TrainConfig(BaseModel):
@@ -51,6 +79,7 @@ class TrainConfig(BaseModel):
     | checkpoint_every, log_every | 1000, 50 | steps |
     | threads | 0 | torch intra-op threads (0 = torch default) |
     | allow_stale_data | false | train on episodes made on another simulator (`--allow-stale-data`; logged) |
+    | distill | null | DistillConfig: distil a few-step shortcut student of a teacher checkpoint instead (training/distill.py; `model` and `loss` then unused, the student is the teacher's network) |
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -73,6 +102,7 @@ class TrainConfig(BaseModel):
     log_every: int = Field(50, ge=1)
     threads: int = Field(0, ge=0)
     allow_stale_data: bool = False
+    distill: DistillConfig | None = None
 
     def data_dirs(self) -> list[str]:
         """The data directories, in order (one for a single ``data`` string)."""

@@ -109,7 +109,13 @@ def check_data_simulator(cfg: TrainConfig) -> list[dict[str, Any]]:
 
 
 def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) -> Path:
-    """Train (or resume) and write ``cfg.output``. ``stop_after``: stop early at that step (tests)."""
+    """Train (or resume) and write ``cfg.output``. ``stop_after``: stop early at that step (tests).
+
+    A config with ``distill`` distils a shortcut student instead (training/distill.py)."""
+    if cfg.distill is not None:
+        from jppd_joint.training.distill import distill
+
+        return distill(cfg, quiet, stop_after)
     rank, world = _dist()
     device = "cuda" if torch.cuda.is_available() else "cpu"
     if cfg.threads:
