@@ -136,13 +136,53 @@ class BoxProp(Strict):
 Prop = Annotated[DiscProp | PolygonProp | BoxProp, Field(discriminator="shape")]
 
 
+# A layout generator's [low, high] bands: drawn from per episode (jppd_core.layouts).
+LengthBand = Annotated[tuple[Annotated[Number, Field(ge=10, le=60, allow_inf_nan=False)],
+                             Annotated[Number, Field(ge=10, le=60, allow_inf_nan=False)]], AfterValidator(_check_band)]
+WidthBand = Annotated[tuple[Annotated[Number, Field(ge=1.2, le=6, allow_inf_nan=False)],
+                            Annotated[Number, Field(ge=1.2, le=6, allow_inf_nan=False)]], AfterValidator(_check_band)]
+NarrowingsBand = Annotated[tuple[Annotated[Int, Field(ge=0, le=10)], Annotated[Int, Field(ge=0, le=10)]],
+                           AfterValidator(_check_band)]
+CountBand = Annotated[tuple[Annotated[Int, Field(ge=0, le=32)], Annotated[Int, Field(ge=0, le=32)]],
+                      AfterValidator(_check_band)]
+
+
+class GapCorridorLayout(Strict):
+    """``world.layout`` of generator ``gap_corridor``: a corridor with narrowings, drawn per episode
+    from the episode seed (``jppd_core.layouts``). Bands are ``[low, high]``, drawn uniformly; the
+    defaults are those of the data campaign's ``gap_corridor`` family."""
+
+    generator: Literal["gap_corridor"]
+    length: LengthBand = (12.0, 20.0)  # [m] corridor length (world width)
+    width: WidthBand = (1.6, 3.2)  # [m] corridor width (world height)
+    narrowings: NarrowingsBand = (1, 3)  # box / pillar / cross wall, at least 2.5 m apart
+    oncoming: CountBand = (1, 5)  # walkers of participants.populations.0
+    cart_share: Share = 0.5  # share of layouts with the cart (participants.populations.2)
+
+
 class World(Strict):
-    """The arena: ``size`` [m] from the origin, optional boundary walls, inner walls and props."""
+    """The arena: ``size`` [m] from the origin, optional boundary walls, inner walls and props.
+
+    With ``layout``, a generator draws ``size``, ``walls``, ``props`` (and the robot's and the
+    populations' regions) anew for each episode from its seed; the file's values are a template.
+    """
 
     size: tuple[PositiveFloat, PositiveFloat]
     boundary_walls: Bool = True
     walls: list[tuple[Point, Point]] = Field(default_factory=list, max_length=512)
     props: list[Prop] = Field(default_factory=list, max_length=512)
+    layout: GapCorridorLayout | None = None
+
+    @model_validator(mode="after")
+    def _layout_draws_the_geometry(self) -> "World":
+        if self.layout is not None:
+            for key in ("props", "walls"):
+                if getattr(self, key):
+                    raise problem(f"no {key} beside world.layout (its generator {self.layout.generator!r} draws "
+                                  f"the {key} of each episode)", key=key,
+                                  found=[v.model_dump(mode="json") if isinstance(v, BaseModel) else v
+                                         for v in getattr(self, key)])
+        return self
 
 
 # --------------------------------------------------------------------------------------- robot

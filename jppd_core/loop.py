@@ -35,6 +35,7 @@ from jppd_core.interfaces import (
     SafetyFilter,
     Tracker,
 )
+from jppd_core.layouts import episode_scenario
 from jppd_core.sim.geometry import closest_static_point
 from jppd_core.sim.world import World
 from jppd_core.types import Command, Observation, RobotLimits
@@ -123,7 +124,7 @@ def simulate_participants(scenario: config.Scenario, episode_seed: int, mode: st
 
     Runs the warm-up, then zero robot commands up to ``until`` [s] (default: the time limit).
     """
-    world = World(scenario, episode_seed, mode=mode)
+    world = World(episode_scenario(scenario, episode_seed), episode_seed, mode=mode)
     world.reset(robot_parked=robot_parked)
     while world.cycle < 0:
         world.step(np.zeros(2), 0.0)
@@ -256,7 +257,7 @@ class ClosedLoop:
         sc = self.scenario
         self.cycle = ControlCycle(sc, self.stack, self.faults, self.watchdogs)
         self.cycle.reset(episode_seed)
-        world = World(sc, episode_seed, mode="robot")
+        world = World(episode_scenario(sc, episode_seed), episode_seed, mode="robot")  # world.layout drawn
         world.reset()
         self.world, self.episode_seed = world, int(episode_seed)
         while world.cycle < 0:  # robot-free warm-up

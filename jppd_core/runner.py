@@ -25,6 +25,7 @@ from typing import Any, Callable, TextIO
 from jppd_core import config
 from jppd_core.errors import ConfigError
 from jppd_core.history import EpisodeHistory
+from jppd_core.layouts import episode_scenario, layout_digest
 from jppd_core.loop import ClosedLoop, Stack, build_stack
 from jppd_core.metrics import episode_metrics, latency_summary
 from jppd_core.sim import simulator_fingerprint
@@ -51,6 +52,11 @@ def episode_record(history: EpisodeHistory, scenario: config.Scenario, seed: int
               "seed": seed, "episode": episode, "episode_seed": history.episode_seed,
               "simulator": simulator_fingerprint()}
     record.update(episode_metrics(history, scenario.metrics))
+    if scenario.world.layout is not None:  # the geometry this episode seed drew (jppd_core.layouts)
+        played = episode_scenario(scenario, history.episode_seed)
+        record["layout"] = {"generator": scenario.world.layout.generator, "digest": layout_digest(played),
+                            "size": list(played.world.size), "props": len(played.world.props),
+                            "walls": len(played.world.walls)}
     return record
 
 
@@ -240,11 +246,12 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
         stem = f"episode_{history.episode_seed:05d}"
         from jppd_core.sim.layout import build_static_map
 
-        static_map = build_static_map(scenario.world)
+        world = episode_scenario(scenario, history.episode_seed).world  # a world.layout draws one per seed
+        static_map = build_static_map(world)
         if plot:
             plot_episode(history, static_map, out / f"{stem}.png",
                          title=f"{scenario.name} / {history.planner} / seed {history.episode_seed}: {history.outcome}",
-                         bounds=(0.0, 0.0, *scenario.world.size), near_miss_m=scenario.metrics.near_miss_m)
+                         bounds=(0.0, 0.0, *world.size), near_miss_m=scenario.metrics.near_miss_m)
         if record:
             record_episode(history, static_map, out / f"{stem}.rrd", plans=history.planned_trajectories)
 

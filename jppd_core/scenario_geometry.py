@@ -57,6 +57,10 @@ def geometry_problems(sc: config.Scenario) -> list[Problem]:
     if not any(p[0][:1] == ("robot",) or p[0][:2] == ("world", "walls") or p[0][:2] == ("world", "props")
                for p in problems):
         problems += _robot_route(sc)
+    if sc.world.layout is not None and not problems:  # a template: what its generator needs, a probe draw
+        from jppd_core.layouts import layout_problems
+
+        problems += layout_problems(sc)
     return problems
 
 

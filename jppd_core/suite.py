@@ -151,8 +151,19 @@ class Suite:
 
 
 def scenario_fingerprint(scenario: Scenario) -> str:
-    """A stable short hash of a resolved scenario (its JSON dump)."""
-    text = json.dumps(scenario.model_dump(mode="json"), sort_keys=True)
+    """A stable short hash of a resolved scenario (its JSON dump).
+
+    ``world.layout`` enters only when set (so the hashes of scenarios without one are those from
+    before the key), together with the generator's code (``layouts.LAYOUT_CODE``).
+    """
+    data = scenario.model_dump(mode="json")
+    if data["world"].get("layout") is None:
+        data["world"].pop("layout", None)
+    else:
+        from jppd_core.layouts import LAYOUT_CODE
+
+        data["world"]["layout"]["code"] = LAYOUT_CODE
+    text = json.dumps(data, sort_keys=True)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 

@@ -19,11 +19,11 @@ from typing import Any
 import numpy as np
 
 from jppd_core.errors import UserError
+from jppd_core.layouts import gap_corridor
 from jppd_core.metrics import episode_metrics
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
 
-from .gaps import gap_corridor
 from .generate import FAMILIES, MIN_SEED, PRIVILEGED, SCENARIO_DIR, append_jsonl, privileged_loop, worker_registry
 from .rollout_expert import RolloutExpert
 

@@ -21,19 +21,19 @@ import numpy as np
 
 from jppd_core import config
 from jppd_core.errors import UserError
+from jppd_core.layouts import gap_corridor
 from jppd_core.loop import ClosedLoop, Stack, build_stack, component_context
 from jppd_core.scenario_loading import load_scenario
 from jppd_core.sim import simulator_fingerprint
 
 from .expert import PrivilegedExpert
-from .gaps import gap_corridor
 from .rollout_expert import RolloutExpert
 from .recording import episode_arrays, write_episode
 
 MIN_SEED = 1000  # evaluation owns episode seeds 0-999
 SCENARIO_DIR = Path(__file__).resolve().parents[3] / "scenarios"
 # family -> (file, share of episodes, typical start-goal distance [m]); gap_corridor draws a new
-# layout per episode (gaps.py) over the corridor file, its distance is the drawn length
+# layout per episode (jppd_core.layouts.gap_corridor) over the corridor file, its distance is the drawn length
 FAMILIES = {
     "corridor_bottleneck": ("corridor_bottleneck.yaml", 0.2, 18.0),
     "blind_corner": ("blind_corner.yaml", 0.2, 11.7),
