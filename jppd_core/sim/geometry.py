@@ -175,3 +175,28 @@ def closest_static_point(p: np.ndarray, static_map: StaticMap) -> np.ndarray | N
             best = dist - r
             point = c + off * (r / dist) if dist > 0 else c
     return point
+
+
+_SEGMENT_TERMS: list = [None, None]  # [key bytes, terms]: the last segment set asked for
+
+
+def segment_terms(seg: np.ndarray) -> tuple:
+    """(ax, ay, abx, aby, ab_safe, has_len, all_len) of (S, 2, 2) segments: start points, the
+    vectors to the ends, |ab|^2 (1.0 where a segment has no length), which have length and whether
+    all do. The point-to-segment projections of ORCA's static lines and the social-force wall
+    push share them; they are computed once per segment set (the world passes the same walls
+    every cycle) and returned read-only, so a cached value is exactly what a fresh one would be."""
+    key = seg.tobytes() + bytes(str(seg.shape), "ascii")
+    if _SEGMENT_TERMS[0] == key:
+        return _SEGMENT_TERMS[1]
+    ax, ay = seg[:, 0, 0], seg[:, 0, 1]
+    abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
+    ab_sq = abx * abx + aby * aby
+    has_len = ab_sq > 0.0
+    ab_safe = np.where(has_len, ab_sq, 1.0)
+    arrays = tuple(np.array(a) for a in (ax, ay, abx, aby, ab_safe, has_len))
+    for a in arrays:
+        a.flags.writeable = False
+    terms = (*arrays, bool(has_len.all()))
+    _SEGMENT_TERMS[0], _SEGMENT_TERMS[1] = key, terms
+    return terms

@@ -190,11 +190,10 @@ def visible_pairs(
     n = q.shape[0]
     if n == 0:
         return np.zeros(0, dtype=bool)
-    sg = _as_segments(segments)
-    dc = _as_discs(discs)
+    terms = _sight_terms(_as_segments(segments), _as_discs(discs))
     # The centre line first: a target whose centre is in sight is visible whatever its rims
     # give, so only the others test their two rim points (the same arithmetic per sight line).
-    out = _sight_clear(o, q - o, sg, dc)
+    out = _sight_clear(o, q - o, terms)
     rest = np.flatnonzero(~out)
     if len(rest):
         o, q, r = o[rest], q[rest], r[rest]
@@ -203,23 +202,45 @@ def visible_pairs(
         perp = np.stack([-los[:, 1], los[:, 0]], axis=1) / np.maximum(dist, 1e-12)[:, None]
         rims = np.concatenate([q + r[:, None] * perp, q - r[:, None] * perp])  # (2R, 2)
         oo = np.concatenate([o, o])
-        clear = _sight_clear(oo, rims - oo, sg, dc)
+        clear = _sight_clear(oo, rims - oo, terms)
         out[rest] = clear[: len(rest)] | clear[len(rest):]
     return out
 
 
-def _sight_clear(o: np.ndarray, v: np.ndarray, sg: np.ndarray, dc: np.ndarray) -> np.ndarray:
-    """(P,) bool: the sight line from ``o`` (P, 2) along ``v`` (P, 2) misses every segment and disc.
+_SIGHT_TERMS: list = [None, None]  # [key bytes, terms]: the last static geometry asked for
+
+
+def _sight_terms(sg: np.ndarray, dc: np.ndarray) -> tuple:
+    """The static shapes' columns for ``_sight_clear``: segments' start points and vectors to the
+    ends (S, 1), discs' centres, radii and squared radii (D, 1). Computed once per geometry (the
+    world passes the same walls and props every cycle) and returned read-only: a cached value is
+    exactly what a fresh one would be."""
+    key = sg.tobytes() + dc.tobytes() + bytes(str((sg.shape, dc.shape)), "ascii")
+    if _SIGHT_TERMS[0] == key:
+        return _SIGHT_TERMS[1]
+    px, py = sg[:, 0, 0, None], sg[:, 0, 1, None]  # (S, 1)
+    ex, ey = sg[:, 1, 0, None] - px, sg[:, 1, 1, None] - py
+    cx, cy, cr = dc[:, 0, None], dc[:, 1, None], dc[:, 2, None]  # (D, 1)
+    arrays = tuple(np.array(a) for a in (px, py, ex, ey, cx, cy, cr, cr ** 2))
+    for a in arrays:
+        a.flags.writeable = False
+    terms = (len(sg), len(dc), *arrays)
+    _SIGHT_TERMS[0], _SIGHT_TERMS[1] = key, terms
+    return terms
+
+
+def _sight_clear(o: np.ndarray, v: np.ndarray, terms: tuple) -> np.ndarray:
+    """(P,) bool: the sight line from ``o`` (P, 2) along ``v`` (P, 2) misses every segment and disc
+    (``terms``: ``_sight_terms`` of the segments and discs).
 
     Arrays are (S, P) / (D, P), sight lines along the fast axis: numpy's inner loops then run
     over P instead of the few segments (the operations per element are those of ``visible``).
     """
+    n_seg, n_disc, px, py, ex, ey, cx, cy, cr, cr_sq = terms
     ox, oy = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
     vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
     clear = np.ones(o.shape[0], dtype=bool)
-    if len(sg):
-        px, py = sg[:, 0, 0, None], sg[:, 0, 1, None]  # (S, 1)
-        ex, ey = sg[:, 1, 0, None] - px, sg[:, 1, 1, None] - py
+    if n_seg:
         wx = px - ox  # (S, P) observer -> segment start
         wy = py - oy
         denom = vx * ey - vy * ex  # v x e
@@ -234,13 +255,12 @@ def _sight_clear(o: np.ndarray, v: np.ndarray, sg: np.ndarray, dc: np.ndarray) -
             line = cand % n_p
             u = (wx.ravel()[cand] * vy[line] - wy.ravel()[cand] * vx[line]) / safe.ravel()[cand]
             clear[line[(u >= 0.0) & (u <= 1.0)]] = False
-    if len(dc):
-        cx, cy, cr = dc[:, 0, None], dc[:, 1, None], dc[:, 2, None]  # (D, 1)
+    if n_disc:
         cmx = cx - ox  # (D, P)
         cmy = cy - oy
         vv = np.maximum(vx * vx + vy * vy, 1e-300)
         s = np.clip((vx * cmx + vy * cmy) / vv, 0.0, 1.0)
         dx = ox + s * vx - cx
         dy = oy + s * vy - cy
-        clear &= ~(dx * dx + dy * dy < cr ** 2).any(axis=0)
+        clear &= ~(dx * dx + dy * dy < cr_sq).any(axis=0)
     return clear

@@ -45,6 +45,7 @@ import math
 import numpy as np
 
 from jppd_core.sim.agents import agent_arrays
+from jppd_core.sim.geometry import segment_terms
 
 # RVO_EPSILON: below this |det| two lines count as parallel.
 _PARALLEL_EPS = 1e-5
@@ -518,32 +519,36 @@ def _agent_lines(
     m = me.shape[0]
     n_a = pos.shape[0]
     k_max = max(0, min(int(max_neighbours), n_a - 1))
+    row0 = np.arange(m) * n_a  # flat index of each row's column 0
     cand = perceives.copy()
-    cand.ravel()[np.arange(m) * n_a + me] = False
+    cand.ravel()[row0 + me] = False
     if k_max == 0 or not cand.any():
         return _NO_LINES
-    pos_m = pos[me]
-
-    relx_all = pos[None, :, 0] - pos_m[:, None, 0]
-    rely_all = pos[None, :, 1] - pos_m[:, None, 1]
+    x, y = pos[:, 0], pos[:, 1]
+    relx_all = x - x[me][:, None]  # (M, A) relPos, pos[j] - pos[me]
+    rely_all = y - y[me][:, None]
+    dsq_all = relx_all * relx_all + rely_all * rely_all
     # Non-candidates sort last (stable: ties by index), so they never displace a candidate.
-    key = np.where(cand, relx_all * relx_all + rely_all * rely_all, np.inf)
+    key = np.where(cand, dsq_all, np.inf)
     order = key.argsort(axis=1, kind="stable")[:, :k_max]
-    valid = cand.ravel()[order + (np.arange(m) * n_a)[:, None]]
+    at = order + row0[:, None]
+    valid = cand.ravel()[at]
     k = int(valid.sum(axis=1).max())
-    order, valid = order[:, :k], valid[:, :k]
+    order, valid, at = order[:, :k], valid[:, :k], at[:, :k]
     ri, kj = valid.nonzero()  # the valid slots, row-major
     j = order[valid]  # the neighbour in each
+    at = at[valid]  # its flat (row, agent) index
     mi = me[ri]
 
-    vel_i = vel[mi]
-    rel = pos[j] - pos_m[ri]  # (V, 2) relPos
-    rv = vel_i - vel[j]  # relVel
+    # The pairs' relPos and its square from the (M, A) arrays (the same differences and products)
+    relx, rely, dist_sq = relx_all.ravel()[at], rely_all.ravel()[at], dsq_all.ravel()[at]
+    vx_, vy_ = vel[:, 0], vel[:, 1]
+    vix, viy = vx_[mi], vy_[mi]
+    rvx = vix - vx_[j]  # relVel
+    rvy = viy - vy_[j]
     comb = rad[mi] + rad[j]
-    share = resp.ravel()[ri * n_a + j]
-    relx, rely, rvx, rvy = rel[:, 0], rel[:, 1], rv[:, 0], rv[:, 1]
+    share = resp.ravel()[at]
 
-    dist_sq = relx * relx + rely * rely
     comb_sq = comb * comb
     inv_tau = 1.0 / time_horizon
     inv_dt = 1.0 / dt
@@ -551,8 +556,8 @@ def _agent_lines(
     all_apart = bool(apart.all())
 
     # No collision: w from the cut-off centre relPos / tau to the relative velocity.
-    w = rv - inv_tau * rel
-    wx, wy = w[:, 0], w[:, 1]
+    wx = rvx - inv_tau * relx
+    wy = rvy - inv_tau * rely
     w_sq = wx * wx + wy * wy
     dot1 = wx * relx + wy * rely
     on_cutoff = apart & (dot1 < 0.0) & (dot1 * dot1 > comb_sq * w_sq)
@@ -605,8 +610,8 @@ def _agent_lines(
         dy = np.where(apart, dy, -col_ux_unit)
         ux = np.where(apart, ux, col_s * col_ux_unit)
         uy = np.where(apart, uy, col_s * col_uy_unit)
-    px = vel_i[:, 0] + share * ux
-    py = vel_i[:, 1] + share * uy
+    px = vix + share * ux
+    py = viy + share * uy
     return k, ri, kj, px, py, dx, dy
 
 
@@ -632,14 +637,10 @@ def _static_lines(
     n_seg = seg.shape[0]
     if n_seg == 0:
         return _NO_LINES
-    ax, ay = seg[:, 0, 0], seg[:, 0, 1]
-    abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
-    ab_sq = abx * abx + aby * aby
-    has_len = ab_sq > 0.0
-    ab_safe = np.where(has_len, ab_sq, 1.0)
+    ax, ay, abx, aby, ab_safe, has_len, all_len = segment_terms(seg)
     px, py = pos[:, 0, None], pos[:, 1, None]
     t = ((px - ax) * abx + (py - ay) * aby) / ab_safe
-    t = (t if has_len.all() else np.where(has_len, t, 0.0)).clip(0.0, 1.0)
+    t = (t if all_len else np.where(has_len, t, 0.0)).clip(0.0, 1.0)
     cx = (ax + t * abx) - px
     cy = (ay + t * aby) - py
     d = np.sqrt(cx * cx + cy * cy)

@@ -37,6 +37,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from jppd_core.sim.agents import agent_arrays
+from jppd_core.sim.geometry import segment_terms
 
 # Below this a direction is undefined (coincident points, the ridge of an ellipse).
 _TINY = 1e-9
@@ -223,14 +224,10 @@ def _wall_forces(pos, rad, seg, vis, p: SocialForceParams):
 
     Computed for the (agent, segment) pairs used only, summed over (M, S) rows holding 0.0 elsewhere.
     """
-    ax, ay = seg[:, 0, 0], seg[:, 0, 1]
-    abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
-    ab_sq = abx * abx + aby * aby
-    has_len = ab_sq > 0.0
-    ab_safe = np.where(has_len, ab_sq, 1.0)
+    ax, ay, abx, aby, ab_safe, has_len, all_len = segment_terms(seg)
     px, py = pos[:, 0, None], pos[:, 1, None]
     t = ((px - ax) * abx + (py - ay) * aby) / ab_safe
-    t = (t if has_len.all() else np.where(has_len, t, 0.0)).clip(0.0, 1.0)
+    t = (t if all_len else np.where(has_len, t, 0.0)).clip(0.0, 1.0)
     nx = px - (ax + t * abx)  # from the closest point to the agent
     ny = py - (ay + t * aby)
     d = np.sqrt(nx * nx + ny * ny)

@@ -253,6 +253,7 @@ class World:
         """What every decision step uses and nothing changes within an episode (row 0: the robot)."""
         sp = self.specs
         n = sp.count
+        self._observer_cache = None  # _observer_terms
         self._radii1 = np.concatenate([[self.scenario.robot.radius], sp.radii])
         self._padded1 = self._radii1 + PERSONAL_SPACE_M
         self._reactive1 = np.concatenate([[False], sp.reactive])
@@ -505,20 +506,21 @@ class World:
         present = np.empty(n + 1, bool)
         present[0] = self.robot_present
         present[1:] = self.active
-        me = pos[obs + 1]  # (R, 2)
-        ox = pos[None, :, 0] - me[:, 0, None]  # (R, N + 1) offsets to everyone
-        oy = pos[None, :, 1] - me[:, 1, None]
+        obs1, own_r, reach, own_at, attentive, half_fov = self._observer_terms(obs, radii)
+        me = pos[obs1]  # (R, 2)
+        x, y = pos[:, 0], pos[:, 1]
+        ox = x - me[:, 0, None]  # (R, N + 1) offsets to everyone
+        oy = y - me[:, 1, None]
         dist = np.sqrt(ox * ox + oy * oy)
-        outer = dist - radii[None, :]
-        edge = outer - radii[obs + 1][:, None]
-        in_range = present[None, :] & (outer <= sp.sensing_range[obs][:, None])
-        in_range.ravel()[np.arange(len(obs)) * (n + 1) + (obs + 1)] = False
-        in_range[:, 0] &= ~sp.inattentive[obs]
+        outer = dist - radii
+        edge = outer - own_r
+        in_range = present & (outer <= reach)
+        in_range.ravel()[own_at] = False
+        in_range[:, 0] &= attentive
         # In view of where one walks or where one is about to turn (the next target), so a
         # turn toward a new goal does not walk blindly into someone behind (both headings in
         # one (2, R, N + 1) pass).
         bearing = np.arctan2(oy, ox)
-        half_fov = (sp.fov[obs] / 2)[:, None]
         heads = np.stack([self.headings[obs], self.target_headings[obs]])[:, :, None]
         ang = np.abs((bearing - heads + np.pi) % (2 * np.pi) - np.pi)
         in_view = (edge <= PROXIMITY_AWARENESS_M) | (ang[0] <= half_fov) | (ang[1] <= half_fov)
@@ -527,6 +529,23 @@ class World:
             seen = lidar_model.visible_pairs(me[r_idx], pos[cols], radii[cols], self._edges, self.static_map.discs)
             perceives[obs[r_idx[seen]] + 1, cols[seen]] = True
         return perceives
+
+    def _observer_terms(self, obs: np.ndarray, radii: np.ndarray) -> tuple:
+        """What perception takes of the observers ``obs`` alone: their rows (obs + 1), own radii
+        (R, 1), sensing ranges (R, 1), flat (R, N + 1) index of their own column, attention to the
+        robot (R,) and half fields of view (R, 1). The observer set changes only when someone
+        enters or leaves, so the last one's terms are kept (with the specs and radii they were
+        taken from: the same values as computed afresh)."""
+        sp = self.specs
+        cache = getattr(self, "_observer_cache", None)
+        if cache is not None and cache[0] is sp and cache[1] is radii and np.array_equal(cache[2], obs):
+            return cache[3]
+        n = sp.count
+        obs1 = obs + 1
+        terms = (obs1, radii[obs1][:, None], sp.sensing_range[obs][:, None],
+                 np.arange(len(obs)) * (n + 1) + obs1, ~sp.inattentive[obs], (sp.fov[obs] / 2)[:, None])
+        self._observer_cache = (sp, radii, obs.copy(), terms)
+        return terms
 
     def _preferred_velocities(self, pos: np.ndarray, perceives: np.ndarray, g: np.ndarray | None = None) -> np.ndarray:
         """(N, 2) [m/s] what each reactive participant would like to do, from its schedule.
@@ -929,7 +948,7 @@ class World:
                "_is_recorded_model", "_orca_rows", "_sf_rows", "_goal_counts", "_goals", "_final", "_pauses",
                "_leaves", "_new_goal", "_corridor", "_mates", "_radii1", "_padded1", "_reactive1", "_max_speeds1",
                "_yields", "_has_goal", "_goals_flat", "_goal_row0", "_reach", "_pause_lo", "_pause_hi", "_limited",
-               "_accel_cap", "_any_pause", "_any_corridor", "_any_mates",
+               "_accel_cap", "_any_pause", "_any_corridor", "_any_mates", "_observer_cache",
                "_batch_slots", "_batch_rows", "_batch_count", "_batch_perm")  # (these four: _index_bodies)
 
     def snapshot(self) -> bytes | dict[str, Any]:

@@ -358,3 +358,104 @@ def test_orca_scalar_lp3_equals_the_array_lp3_on_degenerate_lines() -> None:
         wx, wy = orca._solve_lp(*arr, np.ones((1, n), bool), n_s, np.array([radius]), opt[:1], opt[1:])
         assert np.array(got).tobytes() == np.array([wx[0], wy[0]]).tobytes(), trial
     assert done > 2500 and lp3 > 500
+
+
+def reference_sight_clear(o, v, sg, dc):
+    """lidar's ``_sight_clear`` as it was before its static columns were cached (605f482)."""
+    ox, oy = np.ascontiguousarray(o[:, 0]), np.ascontiguousarray(o[:, 1])
+    vx, vy = np.ascontiguousarray(v[:, 0]), np.ascontiguousarray(v[:, 1])
+    clear = np.ones(o.shape[0], dtype=bool)
+    if len(sg):
+        px, py = sg[:, 0, 0, None], sg[:, 0, 1, None]
+        ex, ey = sg[:, 1, 0, None] - px, sg[:, 1, 1, None] - py
+        wx, wy = px - ox, py - oy
+        denom = vx * ey - vy * ex
+        ok = np.abs(denom) > lidar._PARALLEL_EPS
+        safe = np.where(ok, denom, 1.0)
+        t = (wx * ey - wy * ex) / safe
+        cand = (ok & (t >= 0.0) & (t <= 1.0)).ravel().nonzero()[0]
+        if len(cand):
+            line = cand % o.shape[0]
+            u = (wx.ravel()[cand] * vy[line] - wy.ravel()[cand] * vx[line]) / safe.ravel()[cand]
+            clear[line[(u >= 0.0) & (u <= 1.0)]] = False
+    if len(dc):
+        cx, cy, cr = dc[:, 0, None], dc[:, 1, None], dc[:, 2, None]
+        cmx, cmy = cx - ox, cy - oy
+        vv = np.maximum(vx * vx + vy * vy, 1e-300)
+        s = np.clip((vx * cmx + vy * cmy) / vv, 0.0, 1.0)
+        dx, dy = ox + s * vx - cx, oy + s * vy - cy
+        clear &= ~(dx * dx + dy * dy < cr ** 2).any(axis=0)
+    return clear
+
+
+def test_cached_static_terms_equal_fresh_ones() -> None:
+    """``segment_terms`` (ORCA's static lines, the social-force wall push) and lidar's
+    ``_sight_terms`` (line of sight) keep the last geometry's columns: each call returns exactly
+    what the computation from scratch gives, for a new geometry as for the cached one, and line of
+    sight equals its uncached definition; the wall push is the same cached or fresh."""
+    import jppd_core.sim.geometry as geometry
+    from jppd_core.sim.social_force import SocialForceParams, _wall_forces
+
+    rng = np.random.default_rng(11)
+    maps = [np.round(rng.random((int(rng.integers(0, 9)), 2, 2)) * 8, int(rng.integers(0, 3))) for _ in range(6)]
+    maps.append(np.array([[[1.0, 1.0], [1.0, 1.0]], [[0.0, 0.0], [0.0, 5.0]]]))  # zero length, x = 0
+    for trial in range(80):
+        seg = maps[trial % len(maps)] if trial % 4 else maps[int(rng.integers(0, len(maps)))]
+        ax, ay = seg[:, 0, 0], seg[:, 0, 1]
+        abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
+        ab_sq = abx * abx + aby * aby
+        has_len = ab_sq > 0.0
+        want = (ax, ay, abx, aby, np.where(has_len, ab_sq, 1.0), has_len)
+        got = geometry.segment_terms(seg)
+        for g, w in zip(got[:6], want):
+            assert g.tobytes() == w.tobytes() and g.shape == w.shape and not g.flags.writeable
+        assert got[6] == bool(has_len.all())
+        n_disc = int(rng.integers(0, 3))
+        discs = np.column_stack([np.round(rng.random((n_disc, 2)) * 8, 1), rng.uniform(0.1, 0.5, n_disc)])
+        sg, dc = lidar._as_segments(seg), lidar._as_discs(discs)
+        o = np.round(rng.random((30, 2)) * 8, 1)
+        v = np.round(rng.random((30, 2)) * 8, 1) - o
+        v[:3] = 0.0  # zero-length sight lines
+        for _ in range(2):  # fresh, then cached
+            terms = lidar._sight_terms(sg, dc)
+            assert np.array_equal(lidar._sight_clear(o, v, terms), reference_sight_clear(o, v, sg, dc))
+        params = SocialForceParams()
+        pos, rad = rng.random((5, 2)) * 8, rng.uniform(0.2, 0.4, 5)
+        geometry._SEGMENT_TERMS[0] = None
+        fresh = _wall_forces(pos, rad, seg, None, params) if len(seg) else None
+        if fresh is not None:
+            cached = _wall_forces(pos, rad, seg, None, params)
+            assert all(a.tobytes() == b.tobytes() for a, b in zip(fresh, cached))
+
+
+def test_perception_observer_terms_cached_equal_fresh() -> None:
+    """The world's perception keeps the observer set's terms between cycles: over an episode of
+    entries and exits, every cycle's (N + 1, N + 1) perception equals the one computed with the
+    cache emptied first."""
+    from pathlib import Path
+
+    from jppd_core.scenario_loading import load_scenario
+    from jppd_core.sim.world import World
+
+    root = Path(__file__).resolve().parents[2]
+    sc = load_scenario(root / "scenarios" / "plaza_crossing.yaml", ["participants.populations.0.count=7"])
+    world = World(sc, 3)
+    world.reset()
+    real = World._participant_perception
+    checked = []
+
+    def both(self, pos, vel, radii):
+        got = real(self, pos, vel, radii)
+        self._observer_cache = None
+        want = real(self, pos, vel, radii)
+        assert got.tobytes() == want.tobytes()
+        checked.append(int(got.sum()))
+        return got
+
+    World._participant_perception = both
+    try:
+        for _ in range(120):
+            world.step(np.array([0.6, 0.0]), 0.0)
+    finally:
+        World._participant_perception = real
+    assert len(checked) >= 100 and sum(checked) > 0
