@@ -15,7 +15,7 @@ work_dir: /tmp/jppd_runs/train_jppd_v2
 output: /tmp/jppd_runs/jppd_v2.pt
 model: {attention: bidirectional, ego_extras: [route, rest, progress]}
 loss: {ego_velocity_dropout: 0.3}
-steps: 30000
+steps: 20000
 batch: 64
 lr: 3.0e-4
 warmup: 500
