@@ -185,7 +185,17 @@ def episode_scenario(scenario: config.Scenario, episode_seed: int) -> config.Sce
     layout = scenario.world.layout
     if layout is None:
         return scenario
-    return _apply(scenario, layout_overrides(layout, int(episode_seed)))
+    key = (scenario.model_dump_json(), int(episode_seed))  # an episode asks 3-4 times (loop, twin, record, plot)
+    hit = _EPISODES.get(key)
+    if hit is None:
+        while len(_EPISODES) >= _EPISODES_KEPT:
+            _EPISODES.pop(next(iter(_EPISODES)))
+        hit = _EPISODES[key] = _apply(scenario, layout_overrides(layout, int(episode_seed)))
+    return hit
+
+
+_EPISODES: dict[tuple[str, int], config.Scenario] = {}  # frozen scenarios, so shared safely
+_EPISODES_KEPT = 8
 
 
 def layout_digest(scenario: config.Scenario) -> str:
