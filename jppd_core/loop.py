@@ -39,7 +39,7 @@ from jppd_core.layouts import episode_scenario
 from jppd_core.sim.geometry import closest_static_point
 from jppd_core.sim.world import World
 from jppd_core.types import Command, Observation, RobotLimits
-from jppd_core.watchdogs import Watchdogs
+from jppd_core.watchdogs import PoseCheck, Watchdogs
 
 __all__ = ["STAGES", "ClosedLoop", "Stack", "StepResult", "build_stack", "component_context", "robot_limits",
            "simulate_participants"]
@@ -309,7 +309,7 @@ class ClosedLoop:
         return self.history(twin)
 
     # ------------------------------------------------------------------ the simulator's side
-    def _sense(self, t: float) -> tuple[Observation, Any]:
+    def _sense(self, t: float) -> tuple[Observation, PoseCheck]:
         """This cycle's observation from the world, with the sensor fault hooks, and its pose check."""
         world = self.world
         assert world is not None
