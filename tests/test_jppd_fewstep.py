@@ -243,6 +243,15 @@ def _ctx(horizon: int = 16):
                             robot=RobotLimits("holonomic", 0.2, 1.0, 1.5, 2.0), rng=np.random.default_rng(0))
 
 
+def _checkpoint_dirs() -> list[Path]:
+    import os
+
+    from jppd_joint.planner import CHECKPOINT_DIR
+
+    extra = [Path(p) / "jppd_joint" / "checkpoints" for p in os.environ.get("JPPD_CHECKPOINT_DIR", "").split(os.pathsep) if p]
+    return [*extra, CHECKPOINT_DIR]
+
+
 def _conflict(k: int = 16):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     from guidance_conflicts import conflict
@@ -253,6 +262,13 @@ def _conflict(k: int = 16):
 def test_the_planner_refuses_a_flow_checkpoint_or_steps_it_was_not_distilled_for(tmp_path):
     from jppd_joint.planner import JointPlanner
 
+    with pytest.raises(UserError) as info:  # another missing name: the training hint
+        JointPlanner(_ctx(), {"sampler": "shortcut", "steps": 2, "checkpoint": "no_such_shortcut.pt"})
+    assert "train one with" in str(info.value)
+
+    if not any((p / "jppd_shortcut.pt").is_file() for p in _checkpoint_dirs()):
+        with pytest.raises(UserError, match="distil one with `jppd train configs/distill_jppd.yaml`"):
+            JointPlanner(_ctx(), {"sampler": "shortcut", "steps": 2})
     with pytest.raises(UserError, match="jppd.pt is not a shortcut model; sampler shortcut needs one"):
         JointPlanner(_ctx(), {"sampler": "shortcut", "checkpoint": "jppd.pt", "steps": 2})
     cfg = ModelConfig(d_model=32, blocks=2, heads=2, occ_hidden=32, shortcut=True)

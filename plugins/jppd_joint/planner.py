@@ -51,7 +51,7 @@ from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
 from jppd_joint.checkpoint import JointModel, load_checkpoint
 from jppd_joint.ego_context import EgoContext
 from jppd_joint.model_config import ModelConfig
-from jppd_joint.planner_params import JointPlannerParams
+from jppd_joint.planner_params import SHORTCUT_CHECKPOINT, JointPlannerParams
 from jppd_joint.features import CLASS_CODES, Condition, build_condition, rotate_discs
 from jppd_joint.safety_cost import CostWeights, StaticGeometry
 from jppd_joint.sampler import GuidanceSettings, JointSampler, SampleSet
@@ -63,8 +63,9 @@ CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Path:
     """A path, or a bare file name looked up in ``JPPD_CHECKPOINT_DIR``'s ``jppd_joint/checkpoints``
     and then the clone's shipped checkpoints (``jppd_core.checkpoints.find_checkpoint``)."""
-    return find_checkpoint(name, "jppd_joint", CHECKPOINT_DIR.parent, key,
-                           hint="train one with `jppd train configs/train_jppd.yaml` (docs/jppd.md)")
+    made = ("distil one with `jppd train configs/distill_jppd.yaml`" if name == SHORTCUT_CHECKPOINT
+            else "train one with `jppd train configs/train_jppd.yaml`")
+    return find_checkpoint(name, "jppd_joint", CHECKPOINT_DIR.parent, key, hint=f"{made} (docs/jppd.md)")
 
 
 def trusts_checkpoints(params: Any, context: ComponentContext) -> bool:
