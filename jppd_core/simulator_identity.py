@@ -23,6 +23,15 @@ IDENTICAL_EPISODES: dict[str, dict[str, str]] = {
         "2a01a1367891a242": "9b320a1, checked against 69dd11a and 6d4458c on 2026-12-21 (issue 18)",
         "72593dfbfa1ef5f4": "9b320a1 = 2a01a1367891a242 (checked as above) = 72593dfbfa1ef5f4 (de83da2's entry)",
     },
+    # issue 18, the participants' many-row ORCA solved row by row on Python floats (linearProgram2
+    # and 3), cached static columns (walls' projections, line of sight) and observer terms (56db7cb,
+    # 05f7761): all 16 cases identical against 605f482 (7ebfb9140ff45159), twice on this code and
+    # once on 56db7cb's ORCA change alone; the older fingerprints through 7ebfb9140ff45159's entry.
+    "9f89d85b053888b8": {
+        "7ebfb9140ff45159": "05f7761, checked against 605f482 on 2026-12-21 (issue 18)",
+        "2a01a1367891a242": "05f7761 = 7ebfb9140ff45159 (checked as above) = 2a01a1367891a242 (9b320a1's entry)",
+        "72593dfbfa1ef5f4": "05f7761 = 7ebfb9140ff45159 (checked as above) = 72593dfbfa1ef5f4 (9b320a1's entry)",
+    },
 }
 
 
