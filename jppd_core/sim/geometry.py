@@ -177,7 +177,8 @@ def closest_static_point(p: np.ndarray, static_map: StaticMap) -> np.ndarray | N
     return point
 
 
-_SEGMENT_TERMS: list = [None, None]  # [key bytes, terms]: the last segment set asked for
+_SEGMENT_TERMS: tuple = (None, None)  # (key bytes, terms) of the last segment set asked for, set in one
+# assignment so a reader never pairs one set's key with another's terms
 
 
 def segment_terms(seg: np.ndarray) -> tuple:
@@ -186,9 +187,11 @@ def segment_terms(seg: np.ndarray) -> tuple:
     all do. The point-to-segment projections of ORCA's static lines and the social-force wall
     push share them; they are computed once per segment set (the world passes the same walls
     every cycle) and returned read-only, so a cached value is exactly what a fresh one would be."""
+    global _SEGMENT_TERMS
     key = seg.tobytes() + bytes(str(seg.shape), "ascii")
-    if _SEGMENT_TERMS[0] == key:
-        return _SEGMENT_TERMS[1]
+    cached = _SEGMENT_TERMS
+    if cached[0] == key:
+        return cached[1]
     ax, ay = seg[:, 0, 0], seg[:, 0, 1]
     abx, aby = seg[:, 1, 0] - ax, seg[:, 1, 1] - ay
     ab_sq = abx * abx + aby * aby
@@ -198,5 +201,5 @@ def segment_terms(seg: np.ndarray) -> tuple:
     for a in arrays:
         a.flags.writeable = False
     terms = (*arrays, bool(has_len.all()))
-    _SEGMENT_TERMS[0], _SEGMENT_TERMS[1] = key, terms
+    _SEGMENT_TERMS = (key, terms)
     return terms

@@ -207,7 +207,7 @@ def visible_pairs(
     return out
 
 
-_SIGHT_TERMS: list = [None, None]  # [key bytes, terms]: the last static geometry asked for
+_SIGHT_TERMS: tuple = (None, None)  # (key bytes, terms) of the last static geometry, set in one assignment
 
 
 def _sight_terms(sg: np.ndarray, dc: np.ndarray) -> tuple:
@@ -215,9 +215,11 @@ def _sight_terms(sg: np.ndarray, dc: np.ndarray) -> tuple:
     ends (S, 1), discs' centres, radii and squared radii (D, 1). Computed once per geometry (the
     world passes the same walls and props every cycle) and returned read-only: a cached value is
     exactly what a fresh one would be."""
+    global _SIGHT_TERMS
     key = sg.tobytes() + dc.tobytes() + bytes(str((sg.shape, dc.shape)), "ascii")
-    if _SIGHT_TERMS[0] == key:
-        return _SIGHT_TERMS[1]
+    cached = _SIGHT_TERMS
+    if cached[0] == key:
+        return cached[1]
     px, py = sg[:, 0, 0, None], sg[:, 0, 1, None]  # (S, 1)
     ex, ey = sg[:, 1, 0, None] - px, sg[:, 1, 1, None] - py
     cx, cy, cr = dc[:, 0, None], dc[:, 1, None], dc[:, 2, None]  # (D, 1)
@@ -225,7 +227,7 @@ def _sight_terms(sg: np.ndarray, dc: np.ndarray) -> tuple:
     for a in arrays:
         a.flags.writeable = False
     terms = (len(sg), len(dc), *arrays)
-    _SIGHT_TERMS[0], _SIGHT_TERMS[1] = key, terms
+    _SIGHT_TERMS = (key, terms)
     return terms
 
 

@@ -421,7 +421,7 @@ def test_cached_static_terms_equal_fresh_ones() -> None:
             assert np.array_equal(lidar._sight_clear(o, v, terms), reference_sight_clear(o, v, sg, dc))
         params = SocialForceParams()
         pos, rad = rng.random((5, 2)) * 8, rng.uniform(0.2, 0.4, 5)
-        geometry._SEGMENT_TERMS[0] = None
+        geometry._SEGMENT_TERMS = (None, None)
         fresh = _wall_forces(pos, rad, seg, None, params) if len(seg) else None
         if fresh is not None:
             cached = _wall_forces(pos, rad, seg, None, params)
