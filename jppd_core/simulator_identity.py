@@ -32,6 +32,14 @@ IDENTICAL_EPISODES: dict[str, dict[str, str]] = {
         "2a01a1367891a242": "05f7761 = 7ebfb9140ff45159 (checked as above) = 2a01a1367891a242 (9b320a1's entry)",
         "72593dfbfa1ef5f4": "05f7761 = 7ebfb9140ff45159 (checked as above) = 72593dfbfa1ef5f4 (9b320a1's entry)",
     },
+    # 69e3a9a: the two caches of 05f7761 each held in one tuple; all 16 cases identical against
+    # 605f482 again, so 9f89d85b053888b8 (checked against the same tree) plays the same episodes.
+    "706f28cd69801b56": {
+        "9f89d85b053888b8": "69e3a9a = 7ebfb9140ff45159 = 9f89d85b053888b8 (both checked against 605f482)",
+        "7ebfb9140ff45159": "69e3a9a, checked against 605f482 on 2026-12-21 (issue 18)",
+        "2a01a1367891a242": "69e3a9a = 7ebfb9140ff45159 (checked as above) = 2a01a1367891a242 (9b320a1's entry)",
+        "72593dfbfa1ef5f4": "69e3a9a = 7ebfb9140ff45159 (checked as above) = 72593dfbfa1ef5f4 (9b320a1's entry)",
+    },
 }
 
 
