@@ -49,6 +49,7 @@ from jppd_core.errors import UserError
 from jppd_core.interfaces import ComponentContext, Planner
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
 from jppd_joint.checkpoint import JointModel, load_checkpoint
+from jppd_joint.comfort import comfortable_velocity, min_clearance
 from jppd_joint.ego_context import EgoContext
 from jppd_joint.model_config import ModelConfig
 from jppd_joint.planner_params import SHORTCUT_CHECKPOINT, JointPlannerParams
@@ -227,7 +228,29 @@ class JointPlanner(Planner):
             diag["selected_kind"] = kind
             self.counts[f"chosen_{kind}"] = self.counts.get(f"chosen_{kind}", 0) + 1
         command = self._command(traj)
+        if self.params.brake_comfort is not None and self.context.robot.kinematics == "holonomic":
+            command = self._comfortable(command, observation, tracks, static, rot)
         return Plan(observation.stamp, traj, cfg.dt, command, futures, diag)
+
+    def _comfortable(self, command: Command, observation: Observation, tracks: Tracks,
+                     static: StaticGeometry, rot: np.ndarray) -> Command:
+        """``command`` with its deceleration capped where that costs no clearance (comfort.py)."""
+        p, dt, robot = self.params, self.cfg.dt, self.context.robot
+
+        def static_distance(path: np.ndarray) -> np.ndarray:  # (K, 2) planning frame -> (K,) [m]
+            return static.distance(torch.from_numpy((path @ rot.T)[None]).float()).numpy()[0].astype(float)
+
+        def clearance(path: np.ndarray) -> float:
+            return min_clearance(path, tracks.positions, tracks.velocities, tracks.radii, robot.radius, dt,
+                                 static_distance)
+
+        raw = np.array([command.vx, command.vy])
+        v, capped = comfortable_velocity(observation.robot.velocity, raw, robot.max_accel, p.brake_comfort, dt,
+                                         max(1, round(p.brake_lookahead_s / dt)), p.brake_margin, clearance)
+        if not capped:
+            return command
+        self.counts["brake_capped"] = self.counts.get("brake_capped", 0) + 1
+        return Command(float(v[0]), float(v[1]), command.yaw_rate)
 
     def _occupancy(self, robot_paths: np.ndarray, samples: SampleSet, n_samples: int) -> np.ndarray:
         """(M + E, K) DSPG occupancy at the waypoints: one evaluation of the occupancy head's

@@ -39,6 +39,12 @@ class JointPlannerParams(SamplingParams):
     warm_start: bool = False
     warm_rho: float = Field(0.5, ge=0, lt=1)
     segment_steps: int = Field(5, ge=1, le=64)
+    # comfortable braking (comfort.py): the command's deceleration capped at brake_comfort x max_accel
+    # unless the cap leaves less clearance than brake_margin [m] and than the raw command over
+    # brake_lookahead_s [s]; None: off. Holonomic bases only (a unicycle pursues a look-ahead point)
+    brake_comfort: float | None = Field(None, gt=0, le=1)
+    brake_margin: float = Field(0.3, ge=0)
+    brake_lookahead_s: float = Field(1.5, gt=0, le=10)
     # flow: the flow integrated in `steps` (the reference); shortcut: a distilled shortcut checkpoint's
     # few-step jumps (default checkpoint SHORTCUT_CHECKPOINT; sampler.py, training/distill.py)
     sampler: Literal["flow", "shortcut"] = "flow"
