@@ -1,4 +1,4 @@
-"""The ``jppd`` command line: run | validate | plugins | bench, plus subcommands from plugins.
+"""The ``jppd`` command line: run | validate | plugins | bench | deploy | sim-serve | replay, plus subcommands from plugins.
 
 A plugin adds a subcommand through the entry-point group ``jppd.commands`` (name -> a callable
 ``main(argv: list[str]) -> int``), e.g. ``jppd data`` and ``jppd train`` from ``jppd_joint``.
@@ -174,7 +174,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--summarize-only", action="store_true",
                        help="run nothing; summarise the episodes already in --out")
     bench.set_defaults(func=_cmd_bench)
+
+    from jppd_core.deploy.cli import add_parsers  # deploy | sim-serve | replay (docs/deploy.md)
+
+    add_parsers(sub)
     return parser
+
+
+BUILTIN_COMMANDS = ("run", "validate", "plugins", "bench", "deploy", "sim-serve", "replay")
 
 
 def plugin_commands() -> dict[str, object]:
@@ -230,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     show_traceback = "--traceback" in argv[:1]
     rest = argv[1:] if show_traceback else argv
     extra = plugin_commands()
-    if rest and rest[0] in extra and rest[0] not in ("run", "validate", "plugins", "bench"):
+    if rest and rest[0] in extra and rest[0] not in BUILTIN_COMMANDS:
         return _run_plugin_command(rest[0], extra[rest[0]], rest[1:], show_traceback)
     parser = build_parser()
     if extra:
