@@ -307,6 +307,11 @@ class Registry:
         if name in self.loaded and module == BUILTIN_MODULE:
             self.first_party.add(name)
 
+    def extra_needed(self, plugin: str, exc: BaseException) -> str | None:
+        """``missing_extra`` for a loaded plugin: the line naming the extra of its distribution that
+        provides the module ``exc`` misses, or None (not a missing extra)."""
+        return missing_extra(exc, self._dists.get(plugin), prefer=plugin)
+
     def third_party(self) -> dict[str, dict[str, Any]]:
         """Every loaded plugin not shipped in the jppd distribution (SAFETY.md rule 8).
 
@@ -515,7 +520,7 @@ class Registry:
         except JppdError:
             raise
         except ImportError as e:
-            extra = missing_extra(e, self._dists.get(provider), prefer=provider)
+            extra = self.extra_needed(provider, e)
             if extra is None:
                 raise RegistryError(f"{where}: building {kind} {spec.type!r} (plugin {provider!r}) raised "
                                     f"{type(e).__name__}: {e}") from e

@@ -99,6 +99,7 @@ def test_plugins_lists_builtins_with_provider() -> None:
     assert {"passthrough"} <= set(listing["safety_filter"])
 
 
+@pytest.mark.needs("torch")
 def test_planner_flag_passes_set_params_to_the_chosen_planner(tmp_path: Path) -> None:
     # issue 20 item 3: the params went to the scenario's planner (orca) and jppd ran its shipped checkpoint
     missing = tmp_path / "no_such_checkpoint.pt"

@@ -14,6 +14,8 @@ REGISTRY = Registry.load()
 CASES = [(kind, name) for kind in COMPONENT_KINDS for name in REGISTRY.names(kind)]
 # Components that need a core module still being written are checked once it exists.
 NEEDS = {("planner", "orca"): "jppd_core.sim.orca"}
+# Plugins that must build with the core alone: an ImportError there fails, it is never skipped.
+CORE_PLUGINS = {"builtin", "reactive"}
 
 
 def test_builtin_plugin_loaded() -> None:
@@ -27,7 +29,14 @@ def test_component_conforms(kind: str, name: str, kinematics: str) -> None:
     module = NEEDS.get((kind, name))
     if module is not None and importlib.util.find_spec(module) is None:
         pytest.skip(f"{module} does not exist yet")
-    check_component(kind, REGISTRY.info(kind, name), make_context(kinematics))
+    try:
+        check_component(kind, REGISTRY.info(kind, name), make_context(kinematics))
+    except ImportError as exc:  # the component's extra is not installed (a core-only environment)
+        provider = REGISTRY.providers(kind)[name]
+        why = REGISTRY.extra_needed(provider, exc)
+        if why is None or provider in CORE_PLUGINS:
+            raise
+        pytest.skip(f"{kind} {name!r} (plugin {provider!r}) {why}")
 
 
 # ------------------------------------------------------------- the kit catches what it should

@@ -166,6 +166,7 @@ def test_replay_table_pairs_episodes_and_drops_occupied_starts(tmp_path: Path) -
     assert cells[10].startswith("+0 pp")  # one win and one loss against the reference
 
 
+@pytest.mark.needs("torch")  # replay_eval imports the learned planners' checkpoints (jppd[ethucy])
 def test_replay_sweep_with_a_missing_scene_file_exits_2_without_writing(tmp_path: Path, capsys) -> None:
     from jppd_ethucy.replay_eval import main
 

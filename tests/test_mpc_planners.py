@@ -16,6 +16,8 @@ from jppd_core.registry import Registry
 from jppd_core.testing import make_context, make_observations, make_tracks
 from jppd_core.types import Forecast
 
+pytestmark = pytest.mark.needs("casadi")  # every test here builds mpc_cv or sicnav (jppd[mpc])
+
 DT = 0.1
 MAX_ACCEL = 1.5
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
+
 from jppd_core.cli import main
 
 POST = """\
@@ -52,6 +54,7 @@ PLAZA = str(Path(__file__).resolve().parents[1] / "scenarios" / "plaza_crossing.
 CROWD = ["--set", "participants.populations.1.count=30", "--set", "episode.time_limit=1.5"]
 
 
+@pytest.mark.needs("casadi", "osqp")  # mpc_cv and cbf_qp
 def test_participants_left_out_by_planner_and_filter_are_counted_recorded_and_flagged(tmp_path: Path, capsys) -> None:
     # issue 20 item 13: mpc_cv keeps 6 and cbf_qp 16 without a word; jppd's count reached no record
     out = tmp_path / "out"
@@ -68,6 +71,7 @@ def test_participants_left_out_by_planner_and_filter_are_counted_recorded_and_fl
     assert "warning: 1 of 1 episode(s) flagged (1 with dropped participants" in printed
 
 
+@pytest.mark.needs("torch")
 def test_jppd_dropped_count_reaches_the_record(tmp_path: Path) -> None:
     out = tmp_path / "out"
     assert main(["run", PLAZA, "--planner", "jppd", "--set", "participants.populations.1.count=30",

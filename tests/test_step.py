@@ -259,6 +259,7 @@ def test_each_fault_watchdog_brakes_in_the_cycle_it_fires(registry: Registry) ->
 
 
 # ------------------------------------------------------------------ the deployment example
+@pytest.mark.needs("filterpy", "osqp")  # the deployment scenario's kalman tracker and cbf_qp filter
 def test_the_deployment_example_drives_closed_loop_step(registry: Registry) -> None:
     """examples/deploy_jppd_cbf.py plays the cycle of ClosedLoop.step(): the same commands as run()."""
     spec = importlib.util.spec_from_file_location("deploy_jppd_cbf", ROOT / "examples" / "deploy_jppd_cbf.py")

@@ -11,13 +11,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from jppd_core.errors import UserError
-
-try:
-    from filterpy.kalman import KalmanFilter
-except ImportError as exc:  # reported by the registry as a failed plugin, with what to do
-    raise UserError("tracker 'kalman' (plugin 'kalman') needs the [kalman] extra, which is not installed "
-                    "(No module named 'filterpy'): pip install 'jppd[kalman]'") from exc
+# filterpy is the [kalman] extra: without it, building the tracker is refused in one line naming
+# the extra (jppd_core.registry.missing_extra); registering it needs no filterpy (plugin.py)
+from filterpy.kalman import KalmanFilter
 
 H_POSITION = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])  # z = (x, y)
 
