@@ -194,7 +194,7 @@ def marker_array(t: float, frame_id: str, futures: np.ndarray | None, weights: n
 
 
 def msgdef(typename: str) -> str:
-    return typestore().generate_msgdef(typename)[0]
+    return typestore().generate_msgdef(typename, ros_version=2)[0]
 
 
 def serialize(msg: Any) -> bytes:

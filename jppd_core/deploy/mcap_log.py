@@ -1,0 +1,185 @@
+"""Every deployed cycle to MCAP with ROS 2 schemas, flushed per cycle, closed on exit or SIGINT.
+
+Channels (``ros2msg`` schemas from ``ros2types``, CDR payloads; ``json`` for JPPD's own records):
+
+    /scan /odom /amcl_pose /goal_pose   the inputs of the cycle (scan only when new)
+    /cmd_vel (geometry_msgs/msg/Twist)  the command sent, body frame
+    /cmd_vel_heartbeat (std_msgs/msg/UInt64)
+    /plan (nav_msgs/msg/Path)           the selected plan, map frame
+    /predicted_futures (visualization_msgs/msg/MarkerArray)
+    /jppd/cycle (json)                  heartbeat, stamp, source, overrun stage, filter status, slack,
+                                        braked_by, events, stage timings, tracks (map frame), the step's
+                                        own command (planning frame)
+    /jppd/late_step (json)              a step that finished past its deadline (never sent)
+
+Topic names are the config's. The file starts with a ``jppd_deploy`` metadata record (the deploy
+file, the scenario text, the overrides, the seed) so ``jppd replay`` rebuilds the stack. The
+writer writes no chunks (records go straight to the file) and flushes after each cycle: a
+killed process leaves every finished cycle readable (``jppd replay`` reports where it stops).
+Needs ``jppd[mcap]``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from jppd_core.deploy import ros2types as R
+
+JSON_SCHEMA = json.dumps({"type": "object"}).encode()
+
+
+class McapLog:
+    def __init__(self, path: str, dc: Any):
+        from mcap.writer import CompressionType, Writer
+
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.dc = dc
+        self._f = open(self.path, "wb")
+        self._w = Writer(self._f, use_chunking=False, compression=CompressionType.NONE)
+        self._w.start(profile="ros2", library="jppd deploy")
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._seq = 0
+        self._closed = False
+        topics = dc.topics
+        self.topic = dict(topics)
+        scen_text = Path(dc.scenario_path).read_text()
+        self._w.add_metadata("jppd_deploy", {
+            "config": str(dc.path), "scenario_path": str(dc.scenario_path), "scenario_text": scen_text,
+            "overrides": json.dumps(list(dc.overrides)), "seed": str(dc.seed), "transport": dc.transport,
+            "mode": dc.mode, "topics": json.dumps(topics), "frames": json.dumps(dc.frames.__dict__),
+            "goal": json.dumps(dc.goal), "ros2_distro": R.DISTRO})
+        self._f.flush()
+
+    def _channel(self, topic: str, typename: str | None) -> int:
+        if topic in self._channels:
+            return self._channels[topic]
+        if typename is None:  # json
+            sid = self._schemas.get("json") or self._w.register_schema("jppd", "jsonschema", JSON_SCHEMA)
+            self._schemas["json"] = sid
+            cid = self._w.register_channel(topic, "json", sid)
+        else:
+            if typename not in self._schemas:
+                self._schemas[typename] = self._w.register_schema(typename, "ros2msg", R.msgdef(typename).encode())
+            cid = self._w.register_channel(topic, "cdr", self._schemas[typename])
+        self._channels[topic] = cid
+        return cid
+
+    def _put(self, topic: str, typename: str | None, data: bytes, log_ns: int, pub_ns: int) -> None:
+        self._seq += 1
+        self._w.add_message(self._channel(topic, typename), log_time=log_ns, data=data, publish_time=pub_ns,
+                            sequence=self._seq)
+
+    def _ros(self, role: str, msg: Any, log_ns: int, pub_ns: int) -> None:
+        self._put(self.topic[role], msg.__msgtype__, R.serialize(msg), log_ns, pub_ns)
+
+    def tick(self, tick: Any, builder: Any) -> None:
+        if self._closed:
+            return
+        log_ns = int(tick.wall * 1e9)
+        pub_ns = max(int(round(tick.stamp * 1e9)), 0)
+        mp = self.dc.frames.map
+        if tick.new_scan and builder.scan is not None:
+            self._ros("scan", R.laser_scan(builder.scan), log_ns, pub_ns)
+        if builder.odom is not None:
+            self._ros("odom", R.odometry(builder.odom), log_ns, pub_ns)
+        if builder.pose is not None:
+            self._ros("pose", R.pose_with_covariance(builder.pose), log_ns, pub_ns)
+        if builder.goal is not None:
+            self._ros("goal", R.pose_stamped(builder.goal), log_ns, pub_ns)
+        self._ros("cmd_vel", R.twist(tick.twist), log_ns, pub_ns)
+        self._ros("heartbeat", R.uint64(tick.heartbeat), log_ns, pub_ns)
+        record: dict[str, Any] = {"heartbeat": tick.heartbeat, "stamp": tick.stamp, "wall": tick.wall,
+                                  "source": tick.source, "started": tick.started, "new_scan": tick.new_scan,
+                                  "overrun_stage": tick.overrun_stage, "cycle_s": tick.cycle_s,
+                                  "twist": [tick.twist.vx, tick.twist.vy, tick.twist.wz]}
+        r = tick.step
+        if r is not None:
+            frame = r.observation.frame
+            if r.plan is not None and len(r.plan.trajectory):
+                self._ros("plan", R.path(tick.stamp, mp, frame.points_to_world(r.plan.trajectory)), log_ns, pub_ns)
+            fut = r.futures
+            traj = frame.points_to_world(fut.trajectories) if fut is not None and fut.trajectories.size else None
+            self._ros("futures", R.marker_array(tick.stamp, mp, traj, fut.weights if fut is not None else None),
+                      log_ns, pub_ns)
+            tr = r.tracks
+            record.update({
+                "command": [r.command.vx, r.command.vy, r.command.yaw_rate],
+                "nominal": [r.nominal.vx, r.nominal.vy, r.nominal.yaw_rate],
+                "filter_status": r.filter.status, "slack": float(r.filter.slack), "braked_by": list(r.braked_by),
+                "events": [e.as_dict() for e in r.events], "timings": r.latencies.as_dict(),
+                "tracks": {"ids": tr.ids.tolist(), "positions": frame.points_to_world(tr.positions).tolist()
+                           if tr.count else [], "velocities": frame.vectors_to_world(tr.velocities).tolist()
+                           if tr.count else []},
+            })
+        self._put("/jppd/cycle", None, json.dumps(record).encode(), log_ns, pub_ns)
+        self._f.flush()
+
+    def late_step(self, stamp: float, result: Any, stage: str, cycle_s: float) -> None:
+        if self._closed:
+            return
+        rec = {"stamp": stamp, "stage": stage, "cycle_s": cycle_s,
+               "command": [result.command.vx, result.command.vy, result.command.yaw_rate],
+               "timings": result.latencies.as_dict()}
+        ns = max(int(round(stamp * 1e9)), 0)
+        self._put("/jppd/late_step", None, json.dumps(rec).encode(), ns, ns)
+        self._f.flush()
+
+    def close(self, report: Any = None) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if report is not None:
+            self._w.add_metadata("jppd_report", {
+                "outcome": str(report.outcome), "counts": json.dumps(report.counts),
+                "overruns": json.dumps(report.overruns), "steps": str(report.steps)})
+        self._w.finish()
+        self._f.close()
+
+
+def read_log(path: str) -> tuple[dict[str, str], list[tuple[str, str | None, Any]], int | None, str | None]:
+    """(the jppd_deploy metadata, [(topic, ros type or None for json, decoded message)] in file
+    order, the byte offset where reading stopped on a malformed or truncated file (else None), why).
+
+    Reads the records one by one (``mcap.stream_reader``) so that a file without its footer (a
+    killed writer) gives every complete record before the cut.
+    """
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    meta: dict[str, str] = {}
+    schemas: dict[int, Any] = {}
+    channels: dict[int, Any] = {}
+    out: list[tuple[str, str | None, Any]] = []
+    with open(path, "rb") as f:
+        reader = StreamReader(f, skip_magic=False)
+        offset = None
+        why = None
+        try:
+            for rec in reader.records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Metadata) and rec.name == "jppd_deploy":
+                    meta = dict(rec.metadata)
+                elif isinstance(rec, Message):
+                    ch = channels[rec.channel_id]
+                    if ch.message_encoding == "json":
+                        out.append((ch.topic, None, json.loads(rec.data)))
+                    else:
+                        name = schemas[ch.schema_id].name
+                        out.append((ch.topic, name, R.deserialize(rec.data, name)))
+        except Exception as exc:  # truncated or malformed: keep what was read, say where
+            offset = f.tell()
+            why = f"{type(exc).__name__}: {exc}"
+    return meta, out, offset, why
+
+
+def to_array(x: Any) -> np.ndarray:
+    return np.asarray(x, float)
