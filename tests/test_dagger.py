@@ -186,3 +186,30 @@ def test_expert_eval_runs_a_checkpoint_on_tuning_seeds(tmp_path, learner, monkey
                                                         *(f"stack.planner.params.{k}={v}" for k, v in FAST.items())]))
     rec = evaluate._episode(("blind_corner", f"jppd:{learner}", 1000))
     assert rec["planner"] == f"jppd:{learner}" and rec["steps"] == 3 and rec["checkpoint_sha256"] == sha256_of(learner)
+
+
+def test_expert_eval_params_reach_the_planner_and_key_the_records(tmp_path, learner, monkeypatch):
+    from jppd_joint.datagen import evaluate
+
+    seen = []
+    real = evaluate.load_scenario
+
+    def short(path, items):
+        seen.append(items)
+        fast = [f"stack.planner.params.{k}={v}" for k, v in FAST.items()] if any("checkpoint" in i for i in items) else []
+        return real(path, [*items, "episode.time_limit=0.3", *fast])
+
+    monkeypatch.setattr(evaluate, "load_scenario", short)
+    spec = f"jppd:{learner}"
+    rec = evaluate._episode(("blind_corner", spec, 1000, {"brake_comfort": 0.5}))
+    assert rec["params"] == {"brake_comfort": 0.5}
+    assert any('"brake_comfort": 0.5' in item for item in seen[-1])
+    teacher = evaluate._episode(("blind_corner", "straight", 1000, {}))
+    assert "params" not in teacher
+    records = tmp_path / "records.jsonl"
+    records.write_text(json.dumps(rec) + "\n" + json.dumps(teacher) + "\n")
+    digest = {spec: rec["checkpoint_sha256"]}
+    keep = evaluate.reusable(records, digest, {"brake_comfort": 0.5})
+    assert set(keep) == {("blind_corner", spec, 1000), ("blind_corner", "straight", 1000)}
+    # other parameters: the learned planner's record is played again; the one without params is kept
+    assert set(evaluate.reusable(records, digest, {})) == {("blind_corner", "straight", 1000)}

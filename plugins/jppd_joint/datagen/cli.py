@@ -64,6 +64,9 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--out", type=Path, default=None, help="write the rows as JSON here")
     e.add_argument("--records", type=Path, default=None,
                    help="append per-episode records (JSONL) here as they finish; a rerun resumes")
+    e.add_argument("--params", default=None, metavar="JSON",
+                   help='parameters of the NAME:CHECKPOINT planners, e.g. \'{"brake_comfort": 0.5}\' '
+                        "(kept in each of their records; a rerun resumes only records with the same)")
     return p
 
 
@@ -90,8 +93,16 @@ def main(argv: list[str]) -> int:
         if unknown or args.episodes < 1:
             raise UserError([f"--families: unknown scenario {f!r}; known: {', '.join(FAMILIES)}" for f in unknown]
                             + ([f"--episodes: expected a positive integer, got {args.episodes}"] if args.episodes < 1 else []))
+        params = None
+        if args.params is not None:
+            try:
+                params = json.loads(args.params)
+            except json.JSONDecodeError as exc:
+                raise UserError([f"--params: not valid JSON ({exc.msg})"]) from None
+            if not isinstance(params, dict):
+                raise UserError([f"--params: expected a JSON object of planner parameters, got {args.params}"])
         rows = reference(families, [p for p in args.planners.split(",") if p], args.episodes,
-                         args.seed_start, args.workers, args.records)
+                         args.seed_start, args.workers, args.records, params)
         text = json.dumps(rows, indent=2)
         if args.out is not None:
             args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -42,14 +42,17 @@ def _sha256(path: str) -> str:
         return hashlib.sha256(f.read()).hexdigest()
 
 
-def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
-    family, planner, seed = args
+def _episode(args: tuple[str, str, int] | tuple[str, str, int, dict[str, Any]]) -> dict[str, Any]:
+    """One tuning episode: (family, planner, seed[, parameters of a NAME:CHECKPOINT planner,
+    e.g. {"brake_comfort": 0.5}])."""
+    family, planner, seed = args[:3]
+    params = dict(args[3]) if len(args) > 3 else {}
     name, checkpoint = split_planner(planner)
     path = SCENARIO_DIR / FAMILIES[family][0]
     layout = gap_corridor(np.random.default_rng([seed, 0x6A7])) if family == "gap_corridor" else {}
     items = [*(f"{k}={json.dumps(v)}" for k, v in layout.items()), STACK % ("orca" if name in PRIVILEGED else name)]
     if checkpoint is not None:
-        items.append(f"stack.planner.params={json.dumps({'checkpoint': checkpoint})}")
+        items.append(f"stack.planner.params={json.dumps({**params, 'checkpoint': checkpoint})}")
     sc = load_scenario(path, items)
     loop = privileged_loop(sc, worker_registry(), name)
     stack = loop.stack
@@ -64,6 +67,8 @@ def _episode(args: tuple[str, str, int]) -> dict[str, Any]:
            "steps": int(h.steps), "wall_s": round(wall, 2), "simulator": simulator_fingerprint()}
     if checkpoint is not None:
         rec["checkpoint_sha256"] = _sha256(checkpoint)
+    if params and checkpoint is not None:
+        rec["params"] = params
     planner_obj = stack.planner
     if isinstance(planner_obj, RolloutExpert):
         rec["deliberations"] = planner_obj.deliberations
@@ -85,12 +90,24 @@ def _done(path: Path | None) -> dict[tuple[str, str, int], dict[str, Any]]:
     return done
 
 
+def reusable(records: Path | None, digest: dict[str, str], params: dict[str, Any]) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """The records of ``records`` a rerun keeps: played with the same checkpoint (``digest``:
+    planner spec -> sha256) and, for a NAME:CHECKPOINT planner, the same ``params``."""
+    def same_run(key: tuple[str, str, int], r: dict[str, Any]) -> bool:
+        learned = split_planner(key[1])[1] is not None
+        return r.get("checkpoint_sha256") == digest.get(key[1]) and r.get("params", {}) == (params if learned else {})
+
+    return {k: r for k, r in _done(records).items() if same_run(k, r)}
+
+
 def reference(families: list[str], planners: list[str], episodes: int, seed_start: int = MIN_SEED,
-              workers: int = 2, records: Path | None = None) -> list[dict[str, Any]]:
+              workers: int = 2, records: Path | None = None,
+              params: dict[str, Any] | None = None) -> list[dict[str, Any]]:
     """Rows {family, planner, episodes, success, collision, ...} over tuning seeds.
 
     ``records``: a JSONL file of per-episode records, appended (fsynced) as episodes finish; a
-    rerun skips the episodes already there (resumable).
+    rerun skips the episodes already there (resumable) that were played with the same checkpoint
+    and ``params`` (parameters of the NAME:CHECKPOINT planners; kept in each of their records).
     """
     if seed_start < MIN_SEED:
         raise UserError(f"--seed-start: {seed_start} is below {MIN_SEED} (evaluation seeds)")
@@ -99,8 +116,9 @@ def reference(families: list[str], planners: list[str], episodes: int, seed_star
         raise UserError([f"--planners: {p}: checkpoint file not found" for p in missing])
     digest = {p: _sha256(c) for p in planners for c in [split_planner(p)[1]] if c is not None}
     jobs = [(f, p, seed_start + e) for f in families for p in planners for e in range(episodes)]
-    done = {j: r for j, r in _done(records).items() if r.get("checkpoint_sha256") == digest.get(j[1])}
-    todo = [j for j in jobs if j not in done]
+    extra = dict(params or {})
+    done = reusable(records, digest, extra)
+    todo = [(*j, extra) for j in jobs if j not in done]
     results = [done[j] for j in jobs if j in done]
     with ProcessPoolExecutor(max_workers=workers) as pool:
         for rec in pool.map(_episode, todo, chunksize=1):
