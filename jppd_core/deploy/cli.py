@@ -22,6 +22,8 @@ def add_parsers(sub: Any) -> None:
     dep.add_argument("--log", help="write every cycle to this .mcap file")
     dep.add_argument("--seed", type=int, help="component streams (and the simulated episode)")
     dep.add_argument("--max-cycles", type=int, help="stop after this many control cycles")
+    dep.add_argument("--input-timeout", type=float, default=30.0,
+                     help="[s] stop when nothing arrived for this long (default 30)")
     dep.add_argument("--json", help="write the run's report (counts, overruns, latencies, commands) to this file")
     dep.add_argument("--set", action="append", metavar="KEY=VALUE", help="scenario override (repeatable)")
     dep.set_defaults(func=cmd_deploy)
@@ -66,7 +68,7 @@ def _config(args: argparse.Namespace) -> Any:
     return load_deploy(args.config, tuple(args.set or ()), **cli)
 
 
-def run_deploy(dc: Any, out=sys.stderr) -> dict[str, Any]:
+def run_deploy(dc: Any, out=sys.stderr, input_timeout_s: float = 30.0) -> dict[str, Any]:
     """Play one deployment; its report as a dict (what --json writes)."""
     from jppd_core.deploy.robot_sim import RobotSim
     from jppd_core.deploy.runtime import Runtime, SimTransport, latency_summary
@@ -88,7 +90,7 @@ def run_deploy(dc: Any, out=sys.stderr) -> dict[str, Any]:
 
         log = McapLog(dc.log, dc)
     rt = Runtime(cycle, builder, transport, ep.control_period, ep.history_steps, dc.seed, dc.goal, log,
-                 dc.frames.map, dc.frames.odom, dc.frames.scan)
+                 dc.frames.map, dc.frames.odom, dc.frames.scan, input_timeout_s=input_timeout_s)
     print(f"{dc.scenario.name}: deploy over {dc.transport} ({dc.mode}), planner {stack.planner_name}, "
           f"tracker {stack.tracker_name}, filter {dc.scenario.stack.safety_filter.type}, "
           f"period {ep.control_period * 1e3:.0f} ms{', log ' + dc.log if dc.log else ''}", file=out)
@@ -128,7 +130,7 @@ def _event_counts(ticks: list[Any]) -> dict[str, int]:
 
 def cmd_deploy(args: argparse.Namespace) -> int:
     dc = _config(args)
-    summary = run_deploy(dc)
+    summary = run_deploy(dc, input_timeout_s=args.input_timeout)
     lat = summary["step_latency"]
     print(f"outcome: {summary['outcome']} after {summary['cycles']} cycles ({summary['steps']} steps); "
           f"step median {lat.get('median_ms', float('nan')):.1f} ms, p95 {lat.get('p95_ms', float('nan')):.1f} ms; "

@@ -167,6 +167,7 @@ class Runtime:
         last_sent: TwistMsg | None = None  # the last command a step sent in time
         missed = 0  # deadlines missed in a row
         pending: tuple[Future, float, float] | None = None  # (future, deadline start, stamp)
+        last_input = time.monotonic()
         try:
             while not self._stop.is_set():
                 if tr.finished() is not None or (max_cycles is not None and rep.steps >= max_cycles):
@@ -180,7 +181,9 @@ class Runtime:
                 if self._stop.is_set():
                     break
                 start = time.monotonic()
-                if frame is None and (tr.lockstep or wall_prev is None):
+                if frame is not None:
+                    last_input = start
+                if (frame is None and (tr.lockstep or wall_prev is None)) or start - last_input > self.input_timeout_s:
                     if tr.finished() is None:
                         rep.outcome = "input_timeout"
                     break
