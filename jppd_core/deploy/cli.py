@@ -68,8 +68,9 @@ def _config(args: argparse.Namespace) -> Any:
     return load_deploy(args.config, tuple(args.set or ()), **cli)
 
 
-def run_deploy(dc: Any, out=sys.stderr, input_timeout_s: float = 30.0) -> dict[str, Any]:
+def run_deploy(dc: Any, out: Any = None, input_timeout_s: float = 30.0) -> dict[str, Any]:
     """Play one deployment; its report as a dict (what --json writes)."""
+    out = out if out is not None else sys.stderr
     from jppd_core.deploy.robot_sim import RobotSim
     from jppd_core.deploy.runtime import Runtime, SimTransport, latency_summary
 

@@ -173,7 +173,9 @@ class Runtime:
                 if tr.finished() is not None or (max_cycles is not None and rep.steps >= max_cycles):
                     break
                 now = time.monotonic()
-                if tr.lockstep or wall_prev is None:
+                if wall_prev is None:  # the robot side may still be starting
+                    wait = max(self.input_timeout_s, 60.0)
+                elif tr.lockstep:
                     wait = self.input_timeout_s
                 else:
                     wait = max(0.0, wall_prev + 1.5 * self.period - now)
@@ -183,7 +185,8 @@ class Runtime:
                 start = time.monotonic()
                 if frame is not None:
                     last_input = start
-                if (frame is None and (tr.lockstep or wall_prev is None)) or start - last_input > self.input_timeout_s:
+                if (frame is None and (tr.lockstep or wall_prev is None)) or (
+                        wall_prev is not None and start - last_input > self.input_timeout_s):
                     if tr.finished() is None:
                         rep.outcome = "input_timeout"
                     break
