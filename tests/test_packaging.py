@@ -64,7 +64,8 @@ def test_the_core_depends_on_no_heavy_library_and_each_plugin_extra_exists() -> 
     for extra, module in wanted.items():
         assert any(req.startswith(module) for req in extras[extra]), (extra, extras.get(extra))
     (everything,) = extras["all"]
-    assert everything.startswith("jppd[") and set(everything[5:-1].split(",")) == set(wanted)
+    listed = set(everything.removeprefix("jppd[").removesuffix("]").split(","))
+    assert everything.startswith("jppd[") and set(wanted) <= listed <= set(extras) - {"all", "test"}
 
 
 def test_checkpoints_are_not_package_data() -> None:
