@@ -50,15 +50,14 @@ def checkpoint_dir(package: str, package_dir: str | Path) -> Path:
 
 def not_found_lines(name: str, package: str, package_dir: str | Path, key: str | None = None,
                     hint: str | None = None) -> list[str]:
-    """The error for a checkpoint ``name`` found nowhere: where it looked and how to fix it."""
+    """The error for a checkpoint ``name`` found nowhere, as one line (one problem, one line):
+    where it looked and how to fix it."""
     where = ", ".join(str(d) for d in checkpoint_dirs(package, package_dir))
     head = f"{key}: " if key else ""
-    lines = [f"{head}checkpoint {name} not found: not a file, nor in {where}"]
     fix = (f"an installed jppd ships no checkpoints: set {ENV_CHECKPOINT_DIR} to a folder laid out "
            f"like a clone's plugins/ folder ({ENV_CHECKPOINT_DIR}=/path/to/jppd/plugins), "
            f"give the checkpoint's path")
-    lines.append(fix + (f", or {hint}" if hint else ""))
-    return lines
+    return [f"{head}checkpoint {name} not found: not a file, nor in {where}; {fix}" + (f", or {hint}" if hint else "")]
 
 
 def find_checkpoint(name: str | Path, package: str, package_dir: str | Path, key: str | None = None,

@@ -216,10 +216,10 @@ def test_a_checkpoint_found_nowhere_names_every_folder_searched(tmp_path: Path, 
     with pytest.raises(UserError) as err:
         ck.find_checkpoint("missing.pt", "pkg", tmp_path / "site" / "pkg", key="planner.params.checkpoint",
                            hint="train one")
-    head, fix = err.value.lines
-    assert head.startswith("planner.params.checkpoint: checkpoint missing.pt not found")
-    assert str(tmp_path / "env" / "pkg" / "checkpoints") in head and str(tmp_path / "site" / "pkg" / "checkpoints") in head
-    assert "JPPD_CHECKPOINT_DIR" in fix and fix.endswith("or train one")
+    (line,) = err.value.lines  # one problem, one line
+    assert line.startswith("planner.params.checkpoint: checkpoint missing.pt not found")
+    assert str(tmp_path / "env" / "pkg" / "checkpoints") in line and str(tmp_path / "site" / "pkg" / "checkpoints") in line
+    assert "JPPD_CHECKPOINT_DIR" in line and line.endswith("or train one")
 
 
 def test_the_shipped_checkpoints_are_where_the_resolver_looks() -> None:
