@@ -161,3 +161,10 @@ def test_sigint_closes_the_log(tmp_path):
     with open(tmp_path / "x.mcap", "rb") as f:
         summary = make_reader(f).get_summary()  # needs the footer and summary: a clean close
     assert summary is not None and summary.statistics.message_count > 0
+
+
+def test_unlisted_plugin_refused(tmp_path, capsys):
+    p = _deploy_file(tmp_path, "plugins: [cbf]\n")  # the scenario's tracker kalman is not listed
+    assert cli.main(["deploy", str(p)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "stack.tracker.type: 'kalman'" in err[0] and "stack.planner.type: 'jppd'" in err[1]

@@ -52,7 +52,14 @@ def build(dc: Any) -> tuple[Any, Any, Any]:
     from jppd_core.sim.layout import build_static_map
 
     sc = dc.scenario
-    registry = Registry.load()
+    registry = Registry.load(allow=list(dc.plugins) if dc.plugins is not None else None)
+    if dc.plugins is not None:
+        missing = [f"{dc.path}: stack.{kind}.type: {getattr(sc.stack, kind).type!r} is provided by none of the listed "
+                   f"plugins ({', '.join(dc.plugins) or 'none'} and the built-in one); expected it in plugins"
+                   for kind in ("tracker", "predictor", "planner", "guidance", "safety_filter")
+                   if getattr(sc.stack, kind).type not in registry.names(kind)]
+        if missing:
+            raise errors.ConfigError(missing)
     stack = build_stack(sc, registry)
     cycle = ControlCycle(sc, stack)
     static_map = build_static_map(episode_scenario(sc, dc.seed).world)

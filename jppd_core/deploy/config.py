@@ -2,6 +2,8 @@
 
     scenario: ../jppd_cbf_deployment.yaml   # relative to this file; its stack, rates, map
     set: [episode.time_limit=20]             # overrides, as jppd run --set
+    plugins: [kalman, cbf]                   # the only plugins loaded besides the built-in one
+                                             # (SAFETY.md rule 8); null: every installed one
     seed: 1000                               # component streams (and the simulated episode)
     transport: sim                           # sim (in process, default) | ros2 (Cyclone DDS)
     mode: realtime                           # realtime (deadlines) | lockstep (waits for each input)
@@ -39,7 +41,7 @@ TOPICS: dict[str, tuple[str, str]] = {
     "futures": ("/predicted_futures", "visualization_msgs/msg/MarkerArray"),
     "heartbeat": ("/cmd_vel_heartbeat", "std_msgs/msg/UInt64"),
 }
-KEYS = {"scenario", "set", "seed", "transport", "mode", "ros2", "topics", "frames", "goal", "log", "max_cycles"}
+KEYS = {"scenario", "set", "plugins", "seed", "transport", "mode", "ros2", "topics", "frames", "goal", "log", "max_cycles"}
 
 
 @dataclass(frozen=True)
@@ -58,6 +60,7 @@ class DeployConfig:
     goal: tuple[float, float] | None = None
     log: str | None = None
     max_cycles: int | None = None
+    plugins: tuple[str, ...] | None = None
 
     @property
     def lockstep(self) -> bool:
@@ -201,6 +204,10 @@ def load_deploy(path: str, overrides: tuple[str, ...] = (), **cli: Any) -> Deplo
             goal = None
         else:
             goal = (float(goal[0]), float(goal[1]))
+    plugins = data.get("plugins")
+    if plugins is not None and (not isinstance(plugins, list) or not all(isinstance(x, str) and x for x in plugins)):
+        problems.append(f"{path}: plugins: found {plugins!r}; expected a list of plugin (entry point) names, or null")
+        plugins = None
     log = data.get("log")
     if log is not None and (not isinstance(log, str) or not log.endswith(".mcap")):
         problems.append(f"{path}: log: found {log!r}; expected a file name ending in .mcap, or null")
@@ -215,4 +222,4 @@ def load_deploy(path: str, overrides: tuple[str, ...] = (), **cli: Any) -> Deplo
                         overrides=tuple([*sets, *overrides]), seed=int(seed), transport=transport, mode=mode,
                         domain_id=int(domain_id), interface=interface, topics=topics,
                         frames=Frames(fr["map"], fr["odom"], fr["base"], fr["scan"]), goal=goal, log=log,
-                        max_cycles=max_cycles)
+                        max_cycles=max_cycles, plugins=tuple(plugins) if plugins is not None else None)

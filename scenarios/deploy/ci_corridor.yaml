@@ -9,6 +9,7 @@ set:
   - participants.populations.1.count=1
   - participants.populations.2.count=0
   - participants.populations.3.count=0
+plugins: [kalman, cbf]  # SAFETY.md rule 8: only these besides the built-in one
 seed: 1000
 transport: sim
 mode: lockstep
