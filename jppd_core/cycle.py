@@ -16,9 +16,13 @@ One cycle, in order (the order is part of the contract: fault hooks draw from th
 2. Tracker -> ``Tracks``; fault hook ``on_tracks``. Failure: the previous tracks.
 3. Predictor -> ``Forecast`` (skipped when the planner predicts jointly or uses no
    predictions). Failure or non-finite: none.
-4. Guidance ``prepare`` (timed).
+4. Guidance: ``begin_cycle`` only. The cycle does not prepare or evaluate it: the planner that
+   uses it does, inside its ``plan`` call (``interfaces.Planner.uses_guidance``); the
+   ``guidance`` latency is the time the planner spent in it (``Guidance.cycle_latency_s``, a
+   part of the planner's latency; 0 for planners that use none).
 5. Planner -> ``Plan``; fault hook ``on_plan``; checks: finite command and trajectory. A declared
-   failure brakes; a glitch holds the last valid plan's command (``PlannerHold``), else brakes.
+   failure brakes; a glitch holds the last valid plan's command (``PlannerHold``), else brakes;
+   the planner's own declared fallback (``Plan.declared_fallback()``) is counted.
 6. Safety filter -> ``FilterResult`` (exception or non-finite command: brake).
 7. Watchdogs (stale tracks, blackout, localization jump, missed update): brake.
 8. Fault hook ``on_actuation``, then the actuator guard (``non_finite_command``: brake).
@@ -31,22 +35,23 @@ returns; before the robot moves, ``warm_up`` lets the tracker build histories.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from jppd_core import errors
 from jppd_core.faults import FaultHooks
-from jppd_core.interfaces import FilterInput, GuidanceContext
+from jppd_core.interfaces import FilterInput
 from jppd_core.streams import stream_int
-from jppd_core.types import Command, FilterResult, Forecast, Observation, Plan, Tracks
+from jppd_core.types import Command, FilterResult, FilterStatus, Forecast, Observation, Plan, Tracks
 from jppd_core.watchdogs import Alarm, CycleWatchdogs, PlannerHold, PoseCheck, Watchdogs
 
 if TYPE_CHECKING:
     from jppd_core import config
     from jppd_core.loop import Stack
 
-FilterStatus = Literal["pass", "corrected", "released", "brake"]
+__all__ = ["STAGES", "ControlCycle", "CycleEvent", "FilterStatus", "StageLatencies", "StepResult"]
+
 STAGES = ("tracker", "predictor", "planner", "guidance", "filter", "cycle")
 
 
@@ -77,7 +82,7 @@ class StageLatencies:
 
     tracker: float
     predictor: float  # 0 when no forecast was made
-    guidance: float
+    guidance: float  # time the planner spent in the guidance (within ``planner``); 0 when it uses none
     planner: float
     filter: float
     cycle: float | None = None
@@ -113,7 +118,7 @@ class StepResult:
 
     @property
     def status(self) -> FilterStatus:
-        return self.filter.status  # type: ignore[return-value]
+        return self.filter.status
 
     @property
     def futures(self) -> Forecast | None:
@@ -125,9 +130,8 @@ class StepResult:
 
     @property
     def robot_samples(self) -> np.ndarray | None:
-        """(M, K, 2) the robot futures the planner sampled (``Plan.diagnostics["robot_samples"]``)."""
-        samples = self.plan.diagnostics.get("robot_samples") if self.plan is not None else None
-        return None if samples is None else np.asarray(samples)
+        """(M, K, 2) the robot futures the planner sampled (``Plan.sampled_robot_paths()``)."""
+        return self.plan.sampled_robot_paths() if self.plan is not None else None
 
 
 def _dropped(diagnostics: dict[str, Any] | None) -> int | None:
@@ -188,20 +192,17 @@ class ControlCycle:
     def step(self, observation: Observation, pose: PoseCheck | None = None) -> StepResult:
         """One control cycle on ``observation``; ``pose``: this cycle's ``check_pose`` (its jump brakes)."""
         obs, t, stack = observation, observation.stamp, self.stack
-        ep = self.scenario.episode
         events: list[CycleEvent] = []
         self.watchdogs.saw_scan(obs.scan)
         tracks = self.tracks = self._track(obs, events)
         t_tracker = stack.tracker.last_latency_s
         forecast = self._predict(obs, tracks, events)
         t_predictor = stack.predictor.last_latency_s if forecast is not None else 0.0
-        stack.guidance.prepare(GuidanceContext(
-            stamp=t, tracks=tracks, static_map=obs.static_map, robot_radius=self.scenario.robot.radius,
-            dt=ep.control_period, scan=obs.scan))
-        t_guidance = stack.guidance.last_latency_s
+        stack.guidance.begin_cycle()  # the planner that uses it evaluates it (module docstring, step 4)
         plan, holdable = self._plan(obs, tracks, forecast, events)
         t_planner = stack.planner.last_latency_s
-        fell_back = plan is None or bool(plan.diagnostics.get("fallback"))
+        t_guidance = stack.guidance.cycle_latency_s
+        fell_back = plan is None or plan.declared_fallback() is not None
         dropped = {}
         n = _dropped(plan.diagnostics if plan is not None else None)
         if n is not None:
@@ -290,8 +291,9 @@ class ControlCycle:
         if not np.all(np.isfinite(plan.trajectory)):  # the filter reads the plan too
             events.append(CycleEvent.at(obs.stamp, "non_finite_output", "planner trajectory"))
             return None, True
-        if plan.diagnostics.get("fallback"):  # the planner's own declared fallback (types.Plan)
-            events.append(CycleEvent.at(obs.stamp, "planner_fallback", str(plan.diagnostics["fallback"])))
+        why = plan.declared_fallback()
+        if why is not None:  # the planner's own declared fallback (types.Plan)
+            events.append(CycleEvent.at(obs.stamp, "planner_fallback", why))
         return plan, False
 
     def _filter(self, obs: Observation, tracks: Tracks, nominal: Command, plan: Plan | None,

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -203,7 +203,7 @@ class FaultInjector(FaultHooks):
             bad = float(value)
             command = Command(bad, bad, bad) if f.target in ("command", "both") else plan.command
             trajectory = np.full_like(plan.trajectory, bad) if f.target in ("trajectory", "both") else plan.trajectory
-            plan = Plan(plan.stamp, trajectory, plan.dt, command, plan.participant_futures, dict(plan.diagnostics))
+            plan = replace(plan, trajectory=trajectory, command=command, diagnostics=dict(plan.diagnostics))
             self._note(t, f, value=value, target=f.target)
         return plan
 

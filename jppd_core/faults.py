@@ -8,7 +8,7 @@ its first window. The injector built from a scenario's ``faults`` section
 (``jppd_core.fault_injection.FaultInjector``) subclasses it, draws only from its own streams
 (``fault/<name>``), and records each occurrence in ``occurrences``. Components that can be
 forced to fail (solvers) ask ``force_failure(component, stamp)``; the hooks object reaches them
-through ``ComponentContext.extras["faults"]``.
+through ``ComponentContext.faults`` (also ``extras["faults"]``, for older plugins).
 """
 
 from __future__ import annotations

@@ -113,7 +113,7 @@ class EpisodeHistory:
     tracker: str = "ground_truth"  # registered name of the tracker that produced ``tracks``
     tracks: list[TrackRecord] = field(default_factory=list)  # one per cycle
     # a joint sampler's robot rows of all M samples per cycle (world frame), for figures;
-    # empty for planners that do not sample (``Plan.diagnostics["robot_samples"]``)
+    # empty for planners that do not sample (``Plan.robot_samples``)
     plan_samples: list[np.ndarray] = field(default_factory=list)  # (T,) of (M, K, 2) [m]
     # what the robot could see each cycle: ids of participants detected (range + line of sight)
     visible_ids: list[np.ndarray] = field(default_factory=list)  # (T,) of (n_t,) int

@@ -96,7 +96,11 @@ def jppd_register_planners() -> list[ComponentInfo]:
 
     Called by ``Registry`` once, when the plugin is registered. Must return a list of
     ``ComponentInfo`` whose factories build ``interfaces.Planner`` subclasses. A planner that uses
-    guidance finds the instance the loop built in ``context.extras["guidance"]``.
+    guidance declares ``Planner.uses_guidance``; ``jppd_core.loop.build_stack`` then hands it the
+    instance to evaluate through ``Planner.use_guidance`` (the scenario's ``stack.guidance``, or
+    the planner's ``default_guidance()`` when that is ``none``), and refuses a guidance other than
+    ``none`` for a planner that does not declare it. ``context.guidance`` (and, for older
+    plugins, ``context.extras["guidance"]``) is the scenario's instance.
     """
 
 
@@ -105,7 +109,10 @@ def jppd_register_guidance() -> list[ComponentInfo]:
     """Return the guidance potentials this plugin provides (``kind="guidance"``).
 
     Called by ``Registry`` once, when the plugin is registered. Must return a list of
-    ``ComponentInfo`` whose factories build ``interfaces.Guidance`` subclasses.
+    ``ComponentInfo`` whose factories build ``interfaces.Guidance`` subclasses. The control cycle
+    never evaluates a guidance: the planner it is handed to does (``prepare`` once per cycle, then
+    ``value_and_grad``, or a fast path of the planner's plugin that reports its time with
+    ``Guidance.add_latency``); ``is_zero = True`` marks one that is identically zero.
     """
 
 

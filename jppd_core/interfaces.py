@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from jppd_core.types import (
     Tracks,
 )
 
+if TYPE_CHECKING:
+    from jppd_core.faults import FaultHooks
+
 
 @dataclass(frozen=True)
 class ComponentContext:
@@ -34,6 +37,16 @@ class ComponentContext:
 
     ``rng`` is the component's own seeded stream; it is re-seeded through ``reset(seed)`` at
     every episode so a component may also draw from ``np.random.default_rng(seed)`` there.
+
+    Typed run-wide fields (set by ``jppd_core.loop.build_stack``): ``faults``, the fault hooks
+    (``jppd_core.faults.FaultHooks``; a component that injects its own failures asks
+    ``faults.force_failure``); ``guidance``, the scenario's guidance instance as the stack was
+    built (a planner that uses guidance gets the one it must use through
+    ``Planner.use_guidance``, which may be a different, planner-declared default);
+    ``trust_checkpoint``, ``jppd run --trust-checkpoint``. ``extras`` carries them too, under
+    the same names (``extras["faults"]``, ``extras["guidance"]``, ``extras["trust_checkpoint"]``),
+    for plugins written against the older context; new code reads the fields
+    (``context_value`` reads either).
     """
 
     control_period: float  # [s]
@@ -43,6 +56,18 @@ class ComponentContext:
     rng: np.random.Generator
     device: str = "cpu"
     extras: dict[str, Any] = field(default_factory=dict)
+    faults: FaultHooks | None = None
+    guidance: Guidance | None = None
+    trust_checkpoint: bool = False
+
+
+def context_value(context: ComponentContext, name: str, default: Any = None) -> Any:
+    """``context.<name>`` (``faults``, ``guidance``, ``trust_checkpoint``) when set, else
+    ``context.extras[name]`` (contexts built by older code or by hand), else ``default``."""
+    value = getattr(context, name, None)
+    if value is not None and value is not False:
+        return value
+    return context.extras.get(name, default if value is None else value)
 
 
 class Component(ABC):
@@ -96,11 +121,34 @@ class Planner(Component):
 
     A joint planner sets ``predicts_jointly = True``; the loop then skips the predictor stage and
     the planner may return its participant futures in ``Plan.participant_futures``.
+
+    Guidance: a planner that evaluates a guidance potential sets ``uses_guidance = True``.
+    ``jppd_core.loop.build_stack`` then hands it, once, after building it, the guidance it is to
+    use (``use_guidance``): the scenario's ``stack.guidance`` when that names one, else the
+    planner's own ``default_guidance()`` (built through the registry like any component), so a
+    scenario saying ``guidance: {type: none}`` (or nothing) keeps the planner's declared
+    behaviour. The planner evaluates it itself, inside its ``plan`` call: through the numpy
+    interface (``prepare`` once per cycle, then ``value_and_grad``) or a plugin's own fast path
+    that reports its time with ``Guidance.add_latency``. A planner with ``uses_guidance = False``
+    (the default) is refused at build time when the scenario names a guidance other than
+    ``none``.
     """
 
     kind = "planner"
     predicts_jointly: ClassVar[bool] = False
     uses_predictions: ClassVar[bool] = True
+    uses_guidance: ClassVar[bool] = False
+
+    def default_guidance(self) -> tuple[str, dict[str, Any]]:
+        """(registered guidance name, its params) this planner uses when the scenario names none;
+        ``("none", {})`` for none. Asked only when ``uses_guidance``."""
+        return "none", {}
+
+    def use_guidance(self, guidance: Guidance) -> None:
+        """Called once by ``build_stack`` (``uses_guidance`` planners only), before any episode,
+        with the guidance this planner must evaluate. May raise ``errors.UserError`` when it
+        cannot use that guidance (say why, naming the scenario key)."""
+        self.guidance = guidance
 
     def plan(self, observation: Observation, tracks: Tracks, forecast: Forecast | None) -> Plan:
         """Plan one cycle. Raises ``PlannerFailure`` (or ``SolverFailure``)."""
@@ -132,9 +180,27 @@ class Guidance(Component):
     """
 
     kind = "guidance"
+    is_zero: ClassVar[bool] = False  # identically zero (``none``): a planner may skip evaluating it
+    cycle_latency_s: float = 0.0  # [s] time spent in this guidance since ``begin_cycle``
+
+    def begin_cycle(self) -> None:
+        """The control cycle calls it before the planner: ``cycle_latency_s`` restarts at 0."""
+        self.cycle_latency_s = 0.0
+
+    def add_latency(self, seconds: float) -> None:
+        """A planner's fast path (evaluating this guidance without ``value_and_grad``, e.g. on
+        its own torch tensors) reports the time it spent in it this cycle."""
+        self.cycle_latency_s += float(seconds)
+
+    def _timed(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return super()._timed(fn, *args, **kwargs)
+        finally:
+            self.cycle_latency_s += max(self.last_latency_s, 0.0)
 
     def prepare(self, context: GuidanceContext) -> None:
-        """Called once per control cycle before any ``value_and_grad``."""
+        """Called by the planner that evaluates this guidance, once per control cycle before any
+        ``value_and_grad``."""
         self._timed(self._prepare, context)
 
     def value_and_grad(self, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from jppd_core import config
+from jppd_core import config, errors
 from jppd_core.cycle import STAGES, ControlCycle, CycleEvent, StageLatencies, StepResult
 from jppd_core.fault_injection import fault_hooks
 from jppd_core.faults import FaultHooks
@@ -41,8 +41,8 @@ from jppd_core.sim.world import World
 from jppd_core.types import Command, Observation, RobotLimits
 from jppd_core.watchdogs import PoseCheck, Watchdogs
 
-__all__ = ["STAGES", "ClosedLoop", "Stack", "StepResult", "build_stack", "component_context", "robot_limits",
-           "simulate_participants"]
+__all__ = ["STAGES", "ClosedLoop", "Stack", "StepResult", "bind_guidance", "build_stack", "component_context",
+           "robot_limits", "simulate_participants"]
 
 @dataclass
 class Stack:
@@ -67,13 +67,23 @@ def robot_limits(scenario: config.Scenario) -> RobotLimits:
     return RobotLimits(r.kinematics, r.radius, r.max_speed, r.max_accel, r.max_yaw_rate)
 
 
-def component_context(scenario: config.Scenario, extras: dict[str, Any] | None = None) -> ComponentContext:
-    """The context every component of ``scenario`` is built with (control period, limits, ...)."""
+def component_context(scenario: config.Scenario, extras: dict[str, Any] | None = None, *,
+                      faults: FaultHooks | None = None, guidance: Guidance | None = None,
+                      trust_checkpoint: bool | None = None) -> ComponentContext:
+    """The context every component of ``scenario`` is built with (control period, limits, ...).
+
+    ``faults`` / ``guidance`` / ``trust_checkpoint`` fill the typed fields of the same names (by
+    default from ``extras``, which keeps them too, for older plugins: ``interfaces.context_value``).
+    """
     ep = scenario.episode
+    extras = dict(extras or {})
     return ComponentContext(
         control_period=ep.control_period, horizon_steps=ep.horizon_steps,
         history_steps=ep.history_steps, robot=robot_limits(scenario),
-        rng=np.random.default_rng(0), extras=dict(extras or {}),
+        rng=np.random.default_rng(0), extras=extras,
+        faults=faults if faults is not None else extras.get("faults"),
+        guidance=guidance if guidance is not None else extras.get("guidance"),
+        trust_checkpoint=bool(extras.get("trust_checkpoint", False) if trust_checkpoint is None else trust_checkpoint),
     )
 
 
@@ -84,12 +94,19 @@ def build_stack(
     overrides: dict[str, config.ComponentSpec] | None = None,
     extras: dict[str, Any] | None = None,
 ) -> Stack:
-    """Create the scenario's components through the registry (guidance first: planners get it).
+    """Create the scenario's components through the registry, and give the planner its guidance.
 
-    Every component receives ``extras["faults"]`` (the fault hooks: by default those of the
-    scenario's ``faults`` section, ``jppd_core.fault_injection.fault_hooks``); planners and
-    filters also get ``extras["guidance"]``, the scenario's guidance instance. ``extras`` adds
-    run-wide settings for every component (``jppd run --trust-checkpoint``: ``trust_checkpoint``).
+    Every component's context carries the fault hooks (``context.faults``, also
+    ``extras["faults"]``: by default those of the scenario's ``faults`` section,
+    ``jppd_core.fault_injection.fault_hooks``); the scenario's guidance is built first and is in
+    the context of the others (``context.guidance``, also ``extras["guidance"]``). ``extras``
+    adds run-wide settings for every component (``jppd run --trust-checkpoint``:
+    ``trust_checkpoint``, also ``context.trust_checkpoint``).
+
+    Guidance (``bind_guidance``): a planner that declares ``uses_guidance`` gets, through
+    ``Planner.use_guidance``, the scenario's guidance when ``stack.guidance`` names one other than
+    ``none``, else its own ``default_guidance()`` built through the registry; ``Stack.guidance``
+    is the one it uses. A planner that uses none refuses a guidance other than ``none``.
     """
     specs = {k: getattr(scenario.stack, k) for k in ("tracker", "predictor", "planner", "guidance", "safety_filter")}
     specs.update(overrides or {})
@@ -97,16 +114,50 @@ def build_stack(
     common = {**(extras or {}), "faults": hooks}
     guidance = registry.create("guidance", specs["guidance"], component_context(scenario, common))
     shared = {**common, "guidance": guidance}
+    tracker = registry.create("tracker", specs["tracker"], component_context(scenario, shared))
+    predictor = registry.create("predictor", specs["predictor"], component_context(scenario, shared))
+    planner = registry.create("planner", specs["planner"], component_context(scenario, shared))
+    used = bind_guidance(planner, specs["planner"].type, specs["guidance"], guidance, registry,
+                         component_context(scenario, common))
     return Stack(
-        tracker=registry.create("tracker", specs["tracker"], component_context(scenario, shared)),
-        predictor=registry.create("predictor", specs["predictor"], component_context(scenario, shared)),
-        planner=registry.create("planner", specs["planner"], component_context(scenario, shared)),
-        guidance=guidance,
+        tracker=tracker,
+        predictor=predictor,
+        planner=planner,
+        guidance=used,
         safety_filter=registry.create("safety_filter", specs["safety_filter"], component_context(scenario, shared)),
         planner_name=specs["planner"].type,
         tracker_name=specs["tracker"].type,
         faults=hooks,
     )
+
+
+def bind_guidance(planner: Planner, planner_name: str, spec: config.ComponentSpec, guidance: Guidance,
+                  registry: Any, context: ComponentContext) -> Guidance:
+    """The guidance ``planner`` uses, handed to it (``Planner.use_guidance``); see ``build_stack``.
+
+    Args:
+        planner, planner_name: the built planner and its registered name (for messages).
+        spec, guidance: the scenario's ``stack.guidance`` and the instance built from it.
+        registry, context: to build the planner's declared default (``spec`` naming ``none``).
+    Raises:
+        errors.UserError: a guidance other than ``none`` for a planner that uses none.
+    """
+    named = spec.type != "none"
+    if not planner.uses_guidance:
+        if named:
+            raise errors.UserError([
+                f"stack.guidance.type: {spec.type!r}, but planner {planner_name!r} uses no guidance "
+                f"(it does not declare Planner.uses_guidance), so the guidance would be ignored; set "
+                f"stack.guidance.type: none, or use a planner that samples with guidance (e.g. jppd)"])
+        return guidance
+    if not named:
+        name, params = planner.default_guidance()
+        if name != "none":
+            guidance = registry.create("guidance", config.ComponentSpec(type=name, params=dict(params)),
+                                       context,
+                                       key_path=f"stack.guidance (planner {planner_name!r}'s default, {name!r})")
+    planner.use_guidance(guidance)
+    return guidance
 
 
 def _trace(positions: list, velocities: list, active: list) -> ParticipantTrace:

@@ -45,6 +45,7 @@ from jppd_core.interfaces import (
     Planner,
 )
 from jppd_core.types import (
+    FILTER_STATUSES,
     Command,
     Detections,
     FilterResult,
@@ -62,8 +63,6 @@ from jppd_core.types import (
     Tracks,
 )
 
-FILTER_STATUSES = ("pass", "corrected", "released", "brake")
-
 
 class ConformanceError(AssertionError):
     """A component broke the contract of its kind."""
@@ -76,7 +75,10 @@ def _expect(ok: bool, who: str, what: str) -> None:
 
 # ------------------------------------------------------------------------ synthetic inputs
 class ZeroGuidance(Guidance):
-    """A guidance that is identically zero, put in ``make_context``'s ``extras["guidance"]``."""
+    """A guidance that is identically zero, put in ``make_context``'s ``context.guidance`` (and
+    ``extras["guidance"]``)."""
+
+    is_zero = True
 
     def _value_and_grad(self, joint: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         y = np.asarray(joint, dtype=np.float64)
@@ -103,8 +105,10 @@ def make_context(
 ) -> ComponentContext:
     """A ``ComponentContext`` the way the closed loop builds one.
 
-    With ``with_guidance`` (default) ``extras["guidance"]`` holds a ``ZeroGuidance`` unless
-    ``extras`` already names one, as the loop puts the scenario's guidance there for planners.
+    With ``with_guidance`` (default) ``context.guidance`` (and ``extras["guidance"]``) holds a
+    ``ZeroGuidance`` unless ``extras`` already names one, as ``build_stack`` puts the scenario's
+    guidance there; ``extras["faults"]`` / ``extras["trust_checkpoint"]`` also fill the typed
+    fields of those names.
     """
     base = ComponentContext(
         control_period=control_period,
@@ -118,7 +122,8 @@ def make_context(
     merged = dict(extras or {})
     if with_guidance and "guidance" not in merged:
         merged["guidance"] = ZeroGuidance(base)
-    return dataclasses.replace(base, extras=merged)
+    return dataclasses.replace(base, extras=merged, guidance=merged.get("guidance"), faults=merged.get("faults"),
+                               trust_checkpoint=bool(merged.get("trust_checkpoint", False)))
 
 
 @dataclass(frozen=True)

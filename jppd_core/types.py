@@ -305,9 +305,14 @@ class Plan:
     """A planner's output for one cycle, in the planning frame.
 
     ``participant_futures`` lets a joint planner return its M participant futures beside the robot
-    trajectory, so closed-loop prediction error can be scored. ``diagnostics["fallback"]``, when
-    truthy, says the planner used its own declared fallback this cycle; the loop counts it as
-    ``planner_fallback``.
+    trajectory, so closed-loop prediction error can be scored. ``fallback``, when set, says the
+    planner used its own declared fallback this cycle, and why; the control cycle counts it as
+    ``planner_fallback``. ``robot_samples`` (M, K, 2) [m] are the robot futures a sampling planner
+    drew (recorded per cycle). The cycle reads both through ``declared_fallback()`` and
+    ``sampled_robot_paths()``, which fall back on the older ``diagnostics["fallback"]`` (any
+    truthy value) and ``diagnostics["robot_samples"]`` keys, so plugins that set those keep
+    working. ``diagnostics`` is otherwise free-form (never read by the core but for
+    ``dropped_agents``).
     """
 
     stamp: float  # [s]
@@ -316,23 +321,44 @@ class Plan:
     command: Command
     participant_futures: Forecast | None = None
     diagnostics: dict[str, Any] = field(default_factory=dict)
+    fallback: str | None = None  # the planner's own declared fallback this cycle (why), or None
+    robot_samples: np.ndarray | None = None  # (M, K, 2) [m] sampled robot futures, planning frame
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "trajectory", _frozen_array(self.trajectory).reshape(-1, 2))
+
+    def declared_fallback(self) -> str | None:
+        """Why the planner fell back on its own declared fallback this cycle, or None: ``fallback``,
+        else a truthy ``diagnostics["fallback"]`` (as text)."""
+        if self.fallback:
+            return str(self.fallback)
+        legacy = self.diagnostics.get("fallback")
+        return str(legacy) if legacy else None
+
+    def sampled_robot_paths(self) -> np.ndarray | None:
+        """``robot_samples``, else ``diagnostics["robot_samples"]``, as an array; None without."""
+        samples = self.robot_samples if self.robot_samples is not None else self.diagnostics.get("robot_samples")
+        return None if samples is None else np.asarray(samples)
+
+
+FilterStatus = Literal["pass", "corrected", "released", "brake"]
+FILTER_STATUSES: tuple[str, ...] = ("pass", "corrected", "released", "brake")
 
 
 @dataclass(frozen=True)
 class FilterResult:
     """A safety filter's decision for one cycle.
 
-    ``status`` is one of ``"pass"`` (nominal unchanged), ``"corrected"``, ``"released"``
-    (barriers could not all hold: least-violating command), ``"brake"`` (fallback).
+    ``status`` (``FilterStatus``) is one of ``"pass"`` (nominal unchanged), ``"corrected"``,
+    ``"released"`` (barriers could not all hold: least-violating command), ``"brake"``
+    (fallback). It is checked at run time only by the conformance kit (a plain ``str`` from an
+    older plugin still flows through the loop unchanged).
     """
 
     stamp: float  # [s]
     command: Command
     nominal: Command
-    status: str
+    status: FilterStatus
     slack: float = 0.0  # largest barrier slack
     diagnostics: dict[str, Any] = field(default_factory=dict)
 

@@ -75,7 +75,7 @@ stack:
   tracker: {type: kalman}
   predictor: {type: constant_velocity}   # unused: JPPD predicts jointly
   planner: {type: jppd, params: {steps: 10, samples: 16}}
-  guidance: {type: none}                 # JPPD applies DSPG inside its sampler
+  guidance: {type: none}                 # none: the planner's default (jppd: dspg, evaluated in its sampler)
   safety_filter: {type: cbf_qp}
 episode:
   control_period: 0.1

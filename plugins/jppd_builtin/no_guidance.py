@@ -25,6 +25,8 @@ class NoGuidanceParams(BaseModel):
 class NoGuidance(Guidance):
     """A safety cost that is identically zero."""
 
+    is_zero = True
+
     def __init__(self, context: ComponentContext, params: NoGuidanceParams | Mapping[str, Any] | None = None):
         super().__init__(context)
         self.params = NoGuidanceParams.model_validate(params if params is not None else {})

@@ -7,7 +7,9 @@ from pydantic import BaseModel, ConfigDict, Field
 
 class DspgParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    checkpoint: str = "jppd.pt"
+    # the JPPD checkpoint holding the occupancy head; None: the planner's when a JPPD planner
+    # uses it (its head reads the planner's encoding), ``jppd.pt`` on its own (numpy interface)
+    checkpoint: str | None = None
     checkpoint_sha256: str | None = Field(None, pattern=r"^[0-9a-fA-F]{64}$")  # as the planners' (SAFETY.md 7)
     trust_checkpoint: bool = False
     alpha: float = Field(10.0, gt=0)

@@ -15,7 +15,7 @@ Parameters (``stack.planner.params``; the registered variants preset some):
 | samples | 16 | joint samples M |
 | method | euler | `euler`, `midpoint` or `heun` (second order at equal evaluations) |
 | ddpm_eta | 0 | DDPM checkpoints: 0 DDIM, 1 the ancestral DDPM sampler (`jppd_ddpm`), both over the S steps |
-| guidance | dspg | `dspg`, `fixed_repulsion` or `none` |
+| guidance | dspg | the planner's default guidance (`dspg`, `fixed_repulsion` or `none`): the one `build_stack` builds and hands it when the scenario's `stack.guidance` is `none` or absent; a scenario naming one (`guidance: {type: fixed_repulsion}`) replaces it (`use_guidance`) |
 | lambda_max, rho0 | 5.0, 0.5 | guidance ramp lambda_max * clip((rho - rho0)/(1 - rho0), 0, 1) |
 | guide_rows | robot | `robot` or `all` rows receive the gradient |
 | guide_clip | 1.0 | max norm of a waypoint's gradient (normalised units) |
@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +47,7 @@ import torch
 from jppd_core.adapters import trajectory_to_command
 from jppd_core.checkpoints import find_checkpoint
 from jppd_core.errors import UserError
-from jppd_core.interfaces import ComponentContext, Planner
+from jppd_core.interfaces import ComponentContext, Guidance, Planner, context_value
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
 from jppd_joint.checkpoint import JointModel, load_checkpoint
 from jppd_joint.comfort import comfortable_velocity, min_clearance
@@ -70,8 +71,8 @@ def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Pat
 
 
 def trusts_checkpoints(params: Any, context: ComponentContext) -> bool:
-    """``trust_checkpoint`` in the params, or ``--trust-checkpoint`` (``extras["trust_checkpoint"]``)."""
-    return bool(getattr(params, "trust_checkpoint", False) or context.extras.get("trust_checkpoint", False))
+    """``trust_checkpoint`` in the params, or ``--trust-checkpoint`` (``context.trust_checkpoint``)."""
+    return bool(getattr(params, "trust_checkpoint", False) or context_value(context, "trust_checkpoint", False))
 
 
 def load_model(name: str, role: str, context: ComponentContext, key: str, sha256: str | None = None,
@@ -134,10 +135,19 @@ def ego_inputs(ego: EgoContext, observation: Observation) -> tuple[np.ndarray | 
 
 
 class JointPlanner(Planner):
-    """JPPD and its ablations (one class, configured by parameters)."""
+    """JPPD and its ablations (one class, configured by parameters).
+
+    Guidance: ``uses_guidance``; its default (``params.guidance``, preset by the variants:
+    ``jppd`` dspg, ``jppd_fixedrep`` fixed_repulsion, ``jppd_noguide`` none) is what a planner
+    built on its own samples with, and what ``build_stack`` builds for it when the scenario's
+    ``stack.guidance`` is ``none``; ``use_guidance`` takes the instance to evaluate (``dspg``,
+    ``fixed_repulsion`` or one that ``is_zero``) on the sampler's fast path
+    (``guidance.joint_settings``). The selector's risk follows the guidance's kind.
+    """
 
     predicts_jointly = True
     uses_predictions = False
+    uses_guidance = True
     predicts_separately = False  # BLADE-Separate (blade.py): a predictor stage, then a planner stage
     params_model: type[JointPlannerParams] = JointPlannerParams
 
@@ -156,16 +166,56 @@ class JointPlanner(Planner):
                                                      CostWeights(w_occ=1.0 if p.guide_occupancy else 0.0),
                                                      gradient=p.guide_grad),
                                     p.ddpm_eta, **shortcut_sampler(p, self.cfg, self.meta))
-        # the selector's risk follows the guidance (the guidance ablations swap R too)
-        self.selection = SelectionWeights(risk_over=p.risk_over, risk_groups=p.risk_groups,
-                                          w_consistency=p.w_consistency,
-                                          segment_steps=p.segment_steps,
-                                          risk="repulsion" if p.guidance == "fixed_repulsion" else "softplus")
+        self.guidance: Guidance | None = None  # the instance ``use_guidance`` gave (None: ``params.guidance``)
+        self._select_for(p.guidance)
         self.generator = torch.Generator()
         self.previous: np.ndarray | None = None  # (K, 2) last selected robot path, world frame
         extras = tuple(self.cfg.ego_extras)
         self.ego = EgoContext(extras, context.robot.radius, self.cfg.dt) if extras else None
         self.counts = {"no_feasible_sample": 0, "dropped_agents": 0}
+
+    def _select_for(self, kind: str) -> None:
+        """The selector's weights; its risk follows the guidance (the guidance ablations swap R too)."""
+        p = self.params
+        self.guidance_kind = kind
+        self.selection = SelectionWeights(risk_over=p.risk_over, risk_groups=p.risk_groups,
+                                          w_consistency=p.w_consistency,
+                                          segment_steps=p.segment_steps,
+                                          risk="repulsion" if kind == "fixed_repulsion" else "softplus")
+
+    def default_guidance(self) -> tuple[str, dict[str, Any]]:
+        """``params.guidance`` with its default parameters (dspg: the planner's checkpoint's head)."""
+        return self.params.guidance, {}
+
+    def use_guidance(self, guidance: Guidance) -> None:
+        """Sample with ``guidance``: one that ``is_zero`` (none), or a ``dspg`` / ``fixed_repulsion``
+        instance of this plugin (``joint_settings``), evaluated on the sampler's tensors."""
+        if guidance.is_zero:
+            kind, settings = "none", replace(self.sampler.guidance, kind="none")
+        elif callable(getattr(guidance, "joint_settings", None)):
+            kind = guidance.joint_kind
+            if kind == "dspg":
+                self._check_dspg_checkpoint(guidance)
+            settings = guidance.joint_settings(self.sampler.guidance)
+        else:
+            raise UserError([f"stack.guidance: {type(guidance).__name__} is not one the JPPD planners evaluate; "
+                             "they sample with dspg, fixed_repulsion or none (on their own tensors, "
+                             "jppd_joint/guidance.py)"])
+        self.guidance = guidance
+        self.sampler.guidance = settings
+        self._select_for(kind)
+
+    def _check_dspg_checkpoint(self, guidance: Any) -> None:
+        """DSPG's occupancy head reads the planner's encoding: it must be the planner's checkpoint's."""
+        own = guidance.params.checkpoint
+        if own is None:
+            return
+        mine = resolve_checkpoint(self.params.checkpoint)
+        if Path(guidance.checkpoint_path).resolve() != Path(mine).resolve():
+            raise UserError([f"stack.guidance.params.checkpoint: {own}; a JPPD planner evaluates DSPG with the "
+                             f"occupancy head of its own checkpoint (planner.params.checkpoint: "
+                             f"{self.params.checkpoint}), which reads its encoding; leave the guidance's "
+                             f"checkpoint unset or name the planner's"])
 
     def reset(self, seed: int) -> None:
         self.generator.manual_seed(int(seed) + self.params.seed_offset)
@@ -183,6 +233,8 @@ class JointPlanner(Planner):
         warm = self._warm(observation, rot) if self.params.warm_start else None
         samples, stage_s = self._draw(cond, static, rr, warm)
         t3 = time.perf_counter()
+        if self.guidance is not None and self.guidance_kind != "none":  # the cycle's "guidance" latency
+            self.guidance.add_latency(stage_s["guidance_s"])
 
         joint = samples.joint  # (M, A, K, 2) canonical
         robot_paths = speed_limited(joint[:, 0], self.context.robot.max_speed * cfg.dt)
@@ -201,7 +253,7 @@ class JointPlanner(Planner):
         cv = pos_c[:, None] + vel_c[:, None] * steps  # (C, K, 2)
         goal_c = rot @ observation.goal.position
         # R(DSPG): the learned occupancy at the waypoints joins the selector's risk
-        occupancy = self._occupancy(robot_paths, samples, n_samples) if self.params.guidance == "dspg" else None
+        occupancy = self._occupancy(robot_paths, samples, n_samples) if self.guidance_kind == "dspg" else None
         sel = select(robot_paths, joint[:, 1:], cond.valid, cond.agent_feat[:, 0].astype(float), rr, goal_c,
                      sd, cv, tracks.radii, self.selection, occupancy, rot @ observation.robot.velocity, cfg.dt)
         t4 = time.perf_counter()
@@ -209,14 +261,17 @@ class JointPlanner(Planner):
         timings = {"preprocess_s": t1 - t0, **stage_s, "selection_s": t4 - t3}
         to_frame = rot.T  # canonical -> planning frame
         k_out = self.k_out
+        robot_samples = robot_paths[:, :k_out] @ to_frame.T
+        # diagnostics keep "robot_samples" and "fallback" for older readers (types.Plan)
         diag: dict[str, Any] = {**timings, "dropped_agents": cond.dropped, "scores": sel.scores,
-                                "robot_samples": robot_paths[:, :k_out] @ to_frame.T}
+                                "robot_samples": robot_samples}
         futures = self._futures(observation.stamp, tracks, cond, joint[:n_samples, :, :k_out], to_frame)
         if sel.index is None:
             self.counts["no_feasible_sample"] += 1
             self.previous = None
             diag.update(fallback="no_feasible_sample", no_feasible_sample=True)
-            return Plan(observation.stamp, np.zeros((k_out, 2)), cfg.dt, Command.stop(), futures, diag)
+            return Plan(observation.stamp, np.zeros((k_out, 2)), cfg.dt, Command.stop(), futures, diag,
+                        fallback="no_feasible_sample", robot_samples=robot_samples)
         chosen = joint[sel.index]
         # arrive: a path that reaches the goal ends there (the data never shows the stop)
         robot_path = hold_at_goal(chosen[0], goal_c, 2.0 * observation.goal.tolerance)
@@ -230,7 +285,7 @@ class JointPlanner(Planner):
         command = self._command(traj)
         if self.params.brake_comfort is not None and self.context.robot.kinematics == "holonomic":
             command = self._comfortable(command, observation, tracks, static, rot)
-        return Plan(observation.stamp, traj, cfg.dt, command, futures, diag)
+        return Plan(observation.stamp, traj, cfg.dt, command, futures, diag, robot_samples=robot_samples)
 
     def _comfortable(self, command: Command, observation: Observation, tracks: Tracks,
                      static: StaticGeometry, rot: np.ndarray) -> Command:

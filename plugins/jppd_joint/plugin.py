@@ -2,6 +2,10 @@
 
 Planners ``jppd``, ``jppd_uni``, ``jppd_fixedrep``, ``jppd_noguide``, ``jppd_ddpm``, ``jppd_ddim``: one class
 (``planner.JointPlanner``) with preset parameters; a scenario's ``params`` override the preset.
+The guidance ablations are aliases: ``jppd_fixedrep`` is ``jppd`` with ``stack.guidance: {type:
+fixed_repulsion}`` and ``jppd_noguide`` is ``jppd`` with ``params: {guidance: none}`` (its declared
+default guidance; ``stack.guidance: none`` means "the planner's default", so plain ``jppd`` keeps
+DSPG); each plays the same episodes as its spelled-out form (tests/test_guidance_injection.py).
 Planner ``jppd_hybrid`` (``hybrid.py``: the samples plus deterministic candidates). Planner
 ``blade_separate`` and predictor ``diffusion_predictor`` (BLADE-Separate, ``blade.py``).
 Guidance ``dspg`` and ``fixed_repulsion``. torch is imported only when one of them is built.
@@ -19,9 +23,9 @@ VARIANTS: dict[str, tuple[dict[str, Any], str]] = {
     "jppd_uni": ({"checkpoint": "jppd_uni.pt", "guidance": "dspg"},
                  "JPPD ablation: unidirectional attention (participants cannot attend to the robot)."),
     "jppd_fixedrep": ({"checkpoint": "jppd.pt", "guidance": "fixed_repulsion"},
-                      "JPPD ablation: a fixed APF-style repulsion instead of DSPG."),
+                      "JPPD ablation: a fixed APF-style repulsion instead of DSPG (= jppd + guidance fixed_repulsion)."),
     "jppd_noguide": ({"checkpoint": "jppd.pt", "guidance": "none"},
-                     "JPPD ablation: no guidance (selection and the safety filter only)."),
+                     "JPPD ablation: no guidance, selection and the safety filter only (= jppd, params guidance: none)."),
     "jppd_ddpm": ({"checkpoint": "jppd_ddpm.pt", "guidance": "dspg", "ddpm_eta": 1.0},
                   "JPPD ablation: the same network trained and sampled as DDPM (noise prediction, ancestral sampler)."),
     "jppd_ddim": ({"checkpoint": "jppd_ddpm.pt", "guidance": "dspg", "ddpm_eta": 0.0},

@@ -44,6 +44,8 @@ class GuidanceSettings:
     clip: float = 1.0  # max norm of each waypoint's (normalised) gradient
     weights: CostWeights = CostWeights()
     gradient: Literal["analytic", "autograd"] = "analytic"  # how DSPG's gradient is taken (module doc)
+    influence: float = 1.0  # [m] fixed_repulsion: range d0 of the potential
+    gain: float = 1.0  # fixed_repulsion: its gain
 
 
 @dataclass
@@ -218,7 +220,8 @@ class JointSampler:
         """U_safe (DSPG) or the fixed repulsion over (M, K, 2) robot paths; (M,)."""
         w = self.guidance.weights
         if self.guidance.kind == "fixed_repulsion":
-            return fixed_repulsion(robot, others, radius, pvalid, robot_radius, static)
+            return fixed_repulsion(robot, others, radius, pvalid, robot_radius, static, self.guidance.influence,
+                                   self.guidance.gain)
         logits = None
         if w.w_occ != 0.0:  # without the term, not even the head's evaluation
             logits = self.model.occ(robot, torch.arange(robot.shape[1]).expand(robot.shape[0], -1), encm)

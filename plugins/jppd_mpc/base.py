@@ -1,6 +1,6 @@
 """What both MPC planners share: build once, warm start in the world frame, forced failures, fallback.
 
-Cycle: (1) ask ``context.extras["faults"].force_failure("planner", stamp)`` once; (2) the initial
+Cycle: (1) ask ``context.faults.force_failure("planner", stamp)`` once; (2) the initial
 guess is the previous solution shifted by the number of control periods since it was computed,
 stored frame-free (holonomic velocities in the world frame, unicycle speeds and yaw rates as
 they are) because the planning frame moves every cycle; without one (first cycle, after a
@@ -23,7 +23,7 @@ import numpy as np
 
 from jppd_core.adapters import velocity_to_command
 from jppd_core.errors import SolverFailure
-from jppd_core.interfaces import ComponentContext, Planner
+from jppd_core.interfaces import ComponentContext, Planner, context_value
 from jppd_core.types import Command, Forecast, Observation, Plan, Tracks
 from jppd_mpc.robot_model import braking_guess, rollout, shifted_guess, to_world
 from jppd_mpc.solver import NlpSolver, SolveResult
@@ -102,7 +102,7 @@ class MpcPlannerBase(Planner):
 
     def _plan(self, observation: Observation, tracks: Tracks, forecast: Forecast | None) -> Plan:
         limits, dt = self.context.robot, self.context.control_period
-        faults = self.context.extras.get("faults")
+        faults = context_value(self.context, "faults")
         if faults is not None and faults.force_failure("planner", observation.stamp):
             self._fail("forced", "forced solver failure")
         robot = observation.robot

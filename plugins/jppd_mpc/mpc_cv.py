@@ -40,7 +40,7 @@ velocity.
 
 Warm start, fallback and iteration cap: ``jppd_mpc.base`` (declared fallback: raise
 ``SolverFailure``, the loop brakes and counts it; forced failures through
-``context.extras["faults"].force_failure("planner", stamp)``). Command: holonomic, the first
+``context.faults.force_failure("planner", stamp)``). Command: holonomic, the first
 velocity (``velocity_to_command``); unicycle, the first (v, omega).
 """
 
