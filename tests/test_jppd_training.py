@@ -94,6 +94,38 @@ def test_training_leaves_stall_windows_out_of_the_training_split_only(tmp_path, 
     assert f"({n_val} held out, {n_stall_train} stall windows left out)" in capsys.readouterr().err
 
 
+def test_drop_outcomes_leaves_those_episodes_out_and_caches_apart(tmp_path):
+    data = write_synthetic_dataset(tmp_path / "data", episodes=4)
+    manifest = data / "manifest.jsonl"
+    recs = [json.loads(line) for line in manifest.read_text().splitlines()]
+    for rec, outcome in zip(recs, ["success", "timeout", "collision", "timeout"]):
+        rec["outcome"] = outcome
+    manifest.write_text("".join(json.dumps(r) + "\n" for r in recs))
+    spec = ModelConfig(**TINY).feature_spec()
+    per_episode = len(episode_windows(synthetic_episode(1000), spec)["ego"])  # every synthetic episode is as long
+    every = build_windows(data, spec, quiet=True)
+    kept = build_windows(data, spec, quiet=True, drop_outcomes=("timeout",))
+    # the collision episode loses its last COLLISION_CUT cycles either way
+    assert len(every["ego"]) - len(kept["ego"]) == 2 * per_episode
+    assert len(build_windows(data, spec, quiet=True)["ego"]) == len(every["ego"])  # not the other cache
+    assert len(list(data.glob("windows-*.npz"))) == 2
+
+
+def test_init_from_starts_at_the_checkpoint_and_refuses_another_model(tmp_path, dataset):
+    first = train(_cfg(tmp_path / "a", dataset, steps=10), quiet=True)
+    start, _ = load_checkpoint(first)
+    tuned = train(_cfg(tmp_path / "b", dataset, steps=1, lr=1e-9, warmup=0, init_from=str(first)), quiet=True)
+    model, meta = load_checkpoint(tuned)
+    assert meta["init_from"] == {"path": str(first), "sha256": sha256_of(first)}
+    assert model.cfg.sigma_data == start.cfg.sigma_data
+    for (name, a), (_, b) in zip(start.state_dict().items(), model.state_dict().items()):
+        assert torch.allclose(a, b, atol=1e-6), name  # one step at lr 1e-9 barely moves the weights
+    other = _cfg(tmp_path / "c", dataset, steps=1, init_from=str(first), model={**TINY, "blocks": 3})
+    with pytest.raises(UserError) as exc:
+        train(other, quiet=True)
+    assert exc.value.lines == [f"{first}: model.blocks: 2 in the checkpoint; the config says 3"]
+
+
 def test_flow_matching_loss_decreases_and_checkpoint_loads(tmp_path, dataset):
     out = train(_cfg(tmp_path, dataset), quiet=True)
     model, meta = load_checkpoint(out)

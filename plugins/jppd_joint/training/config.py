@@ -14,7 +14,7 @@ Example (configs/train_jppd.yaml)::
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
@@ -75,6 +75,8 @@ class TrainConfig(BaseModel):
     | stride | 1 | window stride within an episode |
     | max_episodes | null | use only the first N episode files of each data directory |
     | drop_stalls_after_s | null | leave out windows whose robot has been at rest this long [s] and stays still (deadlock waits) |
+    | drop_outcomes | [] | leave out the recorded episodes (not DAgger labels) that ended so, e.g. [timeout]: a teacher standing to the time cap |
+    | init_from | null | start from this checkpoint's weights and sigma_data (fine-tuning, e.g. the previous DAgger round); its model config must equal `model` |
     | val_fraction | 0.02 | episodes held out for the validation loss (the tail of each data directory) |
     | checkpoint_every, log_every | 1000, 50 | steps |
     | threads | 0 | torch intra-op threads (0 = torch default) |
@@ -97,6 +99,8 @@ class TrainConfig(BaseModel):
     stride: int = Field(1, ge=1)
     max_episodes: int | None = Field(None, ge=1)
     drop_stalls_after_s: float | None = Field(None, gt=0)
+    drop_outcomes: tuple[Literal["success", "collision", "timeout"], ...] = ()
+    init_from: str | None = Field(None, min_length=1)
     val_fraction: float = Field(0.02, ge=0, lt=1)
     checkpoint_every: int = Field(1000, ge=1)
     log_every: int = Field(50, ge=1)

@@ -124,9 +124,10 @@ def _shift_discs(discs: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return d
 
 
-def _episode_files(data_dir: Path) -> list[tuple[Path, bool, int]]:
+def _episode_files(data_dir: Path, drop_outcomes: tuple[str, ...] = ()) -> list[tuple[Path, bool, int]]:
     """(file, ended in a collision, first window's cycle) of every episode file listed in the
-    manifest (a DAgger record's labels included), sorted by file."""
+    manifest (a DAgger record's labels included), sorted by file; recorded episodes that ended in
+    one of ``drop_outcomes`` are left out (their DAgger labels, the teacher's futures, stay)."""
     manifest = data_dir / "manifest.jsonl"
     files = []
     if manifest.is_file():
@@ -135,7 +136,7 @@ def _episode_files(data_dir: Path) -> list[tuple[Path, bool, int]]:
                 rec = json.loads(line)
             except json.JSONDecodeError:
                 continue  # a torn last line of an interrupted campaign
-            if "file" in rec and (data_dir / rec["file"]).is_file():
+            if "file" in rec and rec.get("outcome") not in drop_outcomes and (data_dir / rec["file"]).is_file():
                 files.append((data_dir / rec["file"], rec.get("outcome") == "collision", 0))
             for label in rec.get("labels", ()):  # the teacher's futures never collide (dagger.py)
                 if (data_dir / label["file"]).is_file():
@@ -169,15 +170,18 @@ def stale_episodes(data_dir: str | Path) -> tuple[int, int, list[str]]:
 
 
 def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limit: int | None = None,
-                  quiet: bool = False) -> dict[str, np.ndarray]:
-    """Windows of every episode listed in ``data_dir/manifest.jsonl`` (cached in ``data_dir``)."""
+                  quiet: bool = False, drop_outcomes: tuple[str, ...] = ()) -> dict[str, np.ndarray]:
+    """Windows of every episode listed in ``data_dir/manifest.jsonl`` (cached in ``data_dir``),
+    less those that ended in one of ``drop_outcomes`` (``_episode_files``)."""
     data_dir = Path(data_dir)
-    files = _episode_files(data_dir)[:limit]
+    files = _episode_files(data_dir, tuple(drop_outcomes))[:limit]
     if not files:
         raise FileNotFoundError(f"{data_dir}: no episodes listed in manifest.jsonl")
     tag = f"c{COLLISION_CUT}n{spec.n_max}h{spec.history}k{spec.horizon}g{spec.grid}r{spec.grid_resolution}s{stride}e{len(files)}"
     if spec.ego_extras:  # other ego features, other windows (the tag of a spec without them is unchanged)
         tag += "x" + "-".join(spec.ego_extras)
+    if drop_outcomes:
+        tag += "d" + "-".join(sorted(drop_outcomes))
     cache = data_dir / f"windows-{tag}.npz"
     if cache.is_file():
         with np.load(cache) as z:

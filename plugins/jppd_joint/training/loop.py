@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from jppd_joint.checkpoint import JointModel, save_checkpoint
+from jppd_joint.checkpoint import JointModel, save_checkpoint, sha256_of
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.config import TrainConfig
 from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stale_episodes, stall_windows
@@ -42,13 +42,31 @@ def _split(sizes: list[int], cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
 
 def load_windows(cfg: TrainConfig, quiet: bool = False) -> tuple[dict[str, np.ndarray], list[int]]:
     """The windows of every data directory, concatenated in order; returns (windows, per-directory counts)."""
-    parts = [build_windows(d, cfg.model.feature_spec(), cfg.stride, cfg.max_episodes, quiet=quiet)
+    parts = [build_windows(d, cfg.model.feature_spec(), cfg.stride, cfg.max_episodes, quiet=quiet,
+                           drop_outcomes=cfg.drop_outcomes)
              for d in cfg.data_dirs()]
     sizes = [len(p["ego"]) for p in parts]
     if len(parts) == 1:
         return parts[0], sizes
     # field by field, freeing each directory's copy as it goes (the base campaign is GBs)
     return {f: np.concatenate([p.pop(f) for p in parts]) for f in list(parts[0])}, sizes
+
+
+def initial_model(cfg: TrainConfig) -> JointModel:
+    """The network of ``cfg.init_from`` (verified, loaded); UserError when its model config is not
+    ``cfg.model`` (sigma_data aside, which the checkpoint brings)."""
+    from jppd_core.errors import UserError
+    from jppd_joint.checkpoint import load_checkpoint
+
+    model, _ = load_checkpoint(cfg.init_from)
+    theirs = model.cfg.model_dump(exclude={"sigma_data"})
+    ours = cfg.model.model_dump(exclude={"sigma_data"})
+    diff = [f"{cfg.init_from}: model.{k}: {theirs[k]!r} in the checkpoint; the config says {ours[k]!r}"
+            for k in ours if theirs.get(k) != ours[k]]
+    if diff:
+        more = len(diff) - 5
+        raise UserError(diff[:5] + ([f"and {more} more"] if more > 0 else []))
+    return model
 
 
 def _batch(windows: dict[str, np.ndarray], idx: np.ndarray, device: str) -> dict[str, torch.Tensor]:
@@ -132,9 +150,17 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     state_path = work / "state.pt"
     torch.manual_seed(cfg.seed)
     resume = torch.load(state_path, map_location="cpu", weights_only=True) if state_path.is_file() else None
-    sigma = float(resume["sigma"]) if resume else sigma_data({f: windows[f][train_idx] for f in ("y0", "loss_mask")})
+    init = initial_model(cfg) if cfg.init_from and not resume else None
+    if resume:
+        sigma = float(resume["sigma"])
+    elif init is not None:
+        sigma = init.cfg.sigma_data  # the fine-tuned network keeps its target scale
+    else:
+        sigma = sigma_data({f: windows[f][train_idx] for f in ("y0", "loss_mask")})
     model_cfg = cfg.model.model_copy(update={"sigma_data": sigma})
     model = JointModel(model_cfg).to(device)
+    if init is not None:
+        model.load_state_dict(init.state_dict())
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(cfg.seed * 1000 + rank)
     np_rng = np.random.default_rng(cfg.seed * 1000 + rank)
@@ -191,6 +217,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
         write_curves(log, work)
         if step >= cfg.steps:
             meta = {"steps": step, "train_windows": int(len(train_idx)), "data": cfg.data,
+                    "init_from": cfg.init_from and {"path": cfg.init_from, "sha256": sha256_of(cfg.init_from)},
                     "final": log[-1] if log else {}, "train_config": cfg.model_dump(mode="json")}
             save_checkpoint(cfg.output, model, meta)
     if world > 1:
