@@ -19,9 +19,9 @@ from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint, 
 from jppd_joint.features import FeatureSpec  # noqa: E402
 from jppd_joint.model_config import ModelConfig  # noqa: E402
 from jppd_joint.synthetic import synthetic_episode, write_synthetic_dataset  # noqa: E402
-from jppd_joint.training.config import TrainConfig  # noqa: E402
+from jppd_joint.training.config import TrainConfig, load_train_config  # noqa: E402
 from jppd_joint.training.dataset import build_windows, episode_windows, rest_durations, stall_windows  # noqa: E402
-from jppd_joint.training.loop import train  # noqa: E402
+from jppd_joint.training.loop import draw_probabilities, train  # noqa: E402
 
 TINY = {"d_model": 32, "blocks": 2, "heads": 2, "occ_hidden": 32}
 
@@ -109,6 +109,27 @@ def test_drop_outcomes_leaves_those_episodes_out_and_caches_apart(tmp_path):
     assert len(every["ego"]) - len(kept["ego"]) == 2 * per_episode
     assert len(build_windows(data, spec, quiet=True)["ego"]) == len(every["ego"])  # not the other cache
     assert len(list(data.glob("windows-*.npz"))) == 2
+
+
+def test_data_weights_draw_each_directory_in_proportion_and_are_checked(tmp_path, dataset):
+    train_idx = np.array([0, 1, 2, 3, 4, 5, 6, 7, 10, 11])  # 8 + 2 training windows of sizes [9, 3]
+    p = draw_probabilities(train_idx, [9, 3], (1.0, 4.0))
+    assert np.isclose(p[:8].sum(), 8 / 16) and np.isclose(p[8:].sum(), 8 / 16)  # 8 x 1 against 2 x 4
+    assert np.allclose(p[:8], p[0]) and draw_probabilities(train_idx, [9, 3], None) is None
+    with pytest.raises(UserError) as exc:
+        load_train_config(_write_yaml(tmp_path, data=["a", "b"], data_weights=[1.0]))
+    assert exc.value.lines == [f"{tmp_path / 'train.yaml'}: data_weights: Value error, expected 2 positive "
+                               f"weights, one per data directory (found [1.0])"]
+    out = train(_cfg(tmp_path, dataset, steps=2, data=[str(dataset), str(dataset)], data_weights=(1.0, 3.0)), quiet=True)
+    assert load_checkpoint(out)[1]["steps"] == 2
+
+
+def _write_yaml(tmp: Path, **keys) -> Path:
+    import yaml
+
+    path = tmp / "train.yaml"
+    path.write_text(yaml.safe_dump({"work_dir": str(tmp / "w"), "output": str(tmp / "m.pt"), **keys}))
+    return path
 
 
 def test_init_from_starts_at_the_checkpoint_and_refuses_another_model(tmp_path, dataset):

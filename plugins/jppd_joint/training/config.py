@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator
 
 from jppd_core.errors import UserError
 from jppd_joint.model_config import ModelConfig
@@ -75,6 +75,7 @@ class TrainConfig(BaseModel):
     | stride | 1 | window stride within an episode |
     | max_episodes | null | use only the first N episode files of each data directory |
     | drop_stalls_after_s | null | leave out windows whose robot has been at rest this long [s] and stays still (deadlock waits) |
+    | data_weights | null | one sampling weight per data directory: a directory of weight w is drawn as if its windows were listed w times (a small DAgger round beside a large base campaign) |
     | drop_outcomes | [] | leave out the recorded episodes (not DAgger labels) that ended so, e.g. [timeout]: a teacher standing to the time cap |
     | init_from | null | start from this checkpoint's weights and sigma_data (fine-tuning, e.g. the previous DAgger round); its model config must equal `model` |
     | val_fraction | 0.02 | episodes held out for the validation loss (the tail of each data directory) |
@@ -99,6 +100,7 @@ class TrainConfig(BaseModel):
     stride: int = Field(1, ge=1)
     max_episodes: int | None = Field(None, ge=1)
     drop_stalls_after_s: float | None = Field(None, gt=0)
+    data_weights: tuple[float, ...] | None = None
     drop_outcomes: tuple[Literal["success", "collision", "timeout"], ...] = ()
     init_from: str | None = Field(None, min_length=1)
     val_fraction: float = Field(0.02, ge=0, lt=1)
@@ -107,6 +109,15 @@ class TrainConfig(BaseModel):
     threads: int = Field(0, ge=0)
     allow_stale_data: bool = False
     distill: DistillConfig | None = None
+
+    @field_validator("data_weights")
+    @classmethod
+    def _one_positive_weight_per_directory(cls, v: tuple[float, ...] | None, info: ValidationInfo) -> tuple[float, ...] | None:
+        data = info.data.get("data")
+        n = 1 if isinstance(data, str) else len(data or [])
+        if v is not None and (len(v) != n or any(w <= 0 for w in v)):
+            raise ValueError(f"expected {n} positive weights, one per data directory (found {list(v)})")
+        return v
 
     def data_dirs(self) -> list[str]:
         """The data directories, in order (one for a single ``data`` string)."""

@@ -27,6 +27,16 @@ from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stale
 from jppd_joint.training.losses import LossWeights, joint_loss
 
 
+def draw_probabilities(train_idx: np.ndarray, sizes: list[int], weights: tuple[float, ...] | None) -> np.ndarray | None:
+    """(len(train_idx),) probability of drawing each training window: uniform within a data
+    directory, each directory's share proportional to weight x its windows; None (uniform) without weights."""
+    if weights is None:
+        return None
+    directory = np.searchsorted(np.cumsum(sizes), train_idx, side="right")  # windows are concatenated in order
+    p = np.asarray(weights, float)[directory]
+    return p / p.sum()
+
+
 def _split(sizes: list[int], cfg: TrainConfig) -> tuple[np.ndarray, np.ndarray]:
     """Train / validation window indices: a fixed contiguous tail (whole episodes, roughly) of each
     data directory's ``sizes[d]`` windows, so every directory (base campaign, DAgger rounds) is held out."""
@@ -147,6 +157,7 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     if cfg.drop_stalls_after_s is not None:  # from training only: the held-out windows stay comparable
         keep = ~stall_windows(windows, cfg.drop_stalls_after_s)[train_idx]
         dropped, train_idx = int((~keep).sum()), train_idx[keep]
+    draw_p = draw_probabilities(train_idx, sizes, cfg.data_weights)
     state_path = work / "state.pt"
     torch.manual_seed(cfg.seed)
     resume = torch.load(state_path, map_location="cpu", weights_only=True) if state_path.is_file() else None
@@ -185,7 +196,10 @@ def train(cfg: TrainConfig, quiet: bool = False, stop_after: int | None = None) 
     end = cfg.steps if stop_after is None else min(cfg.steps, stop_after)
     while step < end:
         model.train()
-        idx = train_idx[np_rng.integers(0, len(train_idx), cfg.batch)]
+        if draw_p is None:  # the uniform stream of every run before data_weights
+            idx = train_idx[np_rng.integers(0, len(train_idx), cfg.batch)]
+        else:
+            idx = train_idx[np_rng.choice(len(train_idx), cfg.batch, p=draw_p)]
         batch = _batch(windows, idx, device)
         for group in opt.param_groups:
             group["lr"] = _lr(step, cfg)
