@@ -26,8 +26,8 @@ from jppd_joint.training.loop import draw_probabilities, train  # noqa: E402
 TINY = {"d_model": 32, "blocks": 2, "heads": 2, "occ_hidden": 32}
 
 
-def _cfg(tmp: Path, data: Path, **kw) -> TrainConfig:
-    base = dict(data=str(data), work_dir=str(tmp / "work"), output=str(tmp / "model.pt"), model=TINY,
+def _cfg(tmp: Path, data: Path | list[str], **kw) -> TrainConfig:
+    base = dict(data=data if isinstance(data, list) else str(data), work_dir=str(tmp / "work"), output=str(tmp / "model.pt"), model=TINY,
                 steps=60, batch=32, lr=2e-3, warmup=5, log_every=5, checkpoint_every=20, val_fraction=0.1,
                 threads=1)
     base.update(kw)
@@ -120,7 +120,7 @@ def test_data_weights_draw_each_directory_in_proportion_and_are_checked(tmp_path
         load_train_config(_write_yaml(tmp_path, data=["a", "b"], data_weights=[1.0]))
     assert exc.value.lines == [f"{tmp_path / 'train.yaml'}: data_weights: Value error, expected 2 positive "
                                f"weights, one per data directory (found [1.0])"]
-    out = train(_cfg(tmp_path, dataset, steps=2, data=[str(dataset), str(dataset)], data_weights=(1.0, 3.0)), quiet=True)
+    out = train(_cfg(tmp_path, [str(dataset), str(dataset)], steps=2, data_weights=(1.0, 3.0)), quiet=True)
     assert load_checkpoint(out)[1]["steps"] == 2
 
 
