@@ -380,6 +380,43 @@ def test_slots_take_the_smallest_clearance_first():
     assert cond.slot_ids.tolist() == [1, 0] and cond.dropped == 1
 
 
+def _slots(rule: str, pos: np.ndarray, vel: np.ndarray, n_max: int, robot_velocity=(0.0, 0.0)):
+    from jppd_joint.features import FeatureSpec, build_condition
+
+    n = len(pos)
+    cond, _ = build_condition(
+        FeatureSpec(n_max=n_max, slot_rule=rule), robot_velocity=np.asarray(robot_velocity, float), robot_heading=0.0,
+        goal=np.array([8.0, 0.0]), robot_radius=0.2, max_speed=1.0, holonomic=True, positions=pos, velocities=vel,
+        radii=np.full(n, 0.2), classes=np.zeros(n, int), history=np.repeat(pos[:, None], 8, 1),
+        history_valid=np.ones((n, 8), bool), segments=np.zeros((0, 2, 2)), discs=np.zeros((0, 3)))
+    return cond
+
+
+def test_approach_slots_go_to_who_comes_closest_and_change_nothing_below_n_max():
+    # 0: 2 m ahead walking off; 1: 4 m ahead walking at the robot; 2: 3 m to the side, standing
+    pos = np.array([[2.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
+    vel = np.array([[1.0, 0.0], [-1.2, 0.0], [0.0, 0.0]])
+    assert _slots("clearance", pos, vel, 2).slot_ids.tolist() == [0, 2]
+    approach = _slots("approach", pos, vel, 2)
+    assert approach.slot_ids.tolist() == [0, 1] and approach.dropped == 1  # still closest surface first
+    # the robot's own motion counts: driving at the standing one, it comes closer than the walker going off
+    assert _slots("approach", pos, vel, 1, robot_velocity=(0.0, 1.0)).slot_ids.tolist() == [2]
+    for rule in ("clearance", "approach"):  # room for everyone: the same condition under both rules
+        assert _slots(rule, pos, vel, 3).slot_ids.tolist() == [0, 2, 1]
+
+
+def test_the_planner_takes_the_slot_rule_of_its_params_or_of_its_checkpoint():
+    from jppd_core.interfaces import ComponentContext
+    from jppd_core.types import RobotLimits
+    from jppd_joint.planner import JointPlanner
+
+    ctx = ComponentContext(control_period=0.1, horizon_steps=16, history_steps=8,
+                           robot=RobotLimits("holonomic", 0.2, 1.0, 1.5, 2.0), rng=np.random.default_rng(0))
+    assert JointPlanner(ctx).cfg.slot_rule == "clearance"  # the shipped checkpoint was trained so
+    crowded = JointPlanner(ctx, {"slot_rule": "approach"})
+    assert crowded.cfg.slot_rule == "approach" and crowded.cfg.feature_spec().slot_rule == "approach"
+
+
 @pytest.mark.parametrize("layout", ["agent", "agent_time"])
 def test_compacting_away_empty_slots_is_exact(layout):
     """The sampler computes only the present rows; that must equal the full computation."""

@@ -9,7 +9,11 @@ positions are in metres in that frame.
 
 Slots: the participants with the smallest clearance ``||p_i|| - r_i - r_r`` take the ``n_max``
 slots (closest surface first, DEVIATIONS.md); the rest are dropped from the network (the safety
-filter and the selector still see them).
+filter and the selector still see them). With more participants than slots, ``slot_rule:
+approach`` lets those come closest within ``APPROACH_HORIZON_S`` at constant velocities take
+the slots instead (``slot_order``): a walker 4 m away heading at the robot matters more than
+one 2 m away walking off. Either way the chosen ones sit in the slots closest surface first, so
+with ``n_max`` or fewer participants both rules give the same condition.
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ class FeatureSpec:
     grid: int = 16  # G x G static distance grid
     grid_resolution: float = 0.5  # [m] per cell
     ego_extras: tuple[str, ...] = ()  # optional ego features (ego_context.py): route, rest, progress
+    slot_rule: str = "clearance"  # who takes the slots when they are too few: clearance | approach
 
 
 @dataclass
@@ -61,6 +66,27 @@ class Condition:
     slot_ids: np.ndarray
     start: np.ndarray
     dropped: int = 0
+
+
+APPROACH_HORIZON_S = 3.0  # [s] look-ahead of ``slot_rule: approach``
+
+
+def slot_order(clearance: np.ndarray, rel_pos: np.ndarray, rel_vel: np.ndarray, radii: np.ndarray,
+               robot_radius: float, n_max: int, rule: str) -> np.ndarray:
+    """Indices of the participants that take the slots, closest surface (``clearance`` (N,) [m]) first.
+
+    ``rule`` ``approach``: when N > n_max, the n_max whose smallest clearance over the next
+    ``APPROACH_HORIZON_S`` (positions ``rel_pos`` and velocities ``rel_vel`` (N, 2) relative to
+    the robot, [m] and [m/s], held constant) is smallest; ties by the current clearance.
+    """
+    by_clearance = np.argsort(clearance, kind="stable")
+    if rule == "clearance" or len(clearance) <= n_max:
+        return by_clearance[:n_max]
+    speed2 = np.einsum("ij,ij->i", rel_vel, rel_vel)
+    t_star = np.clip(-np.einsum("ij,ij->i", rel_pos, rel_vel) / np.maximum(speed2, 1e-12), 0.0, APPROACH_HORIZON_S)
+    closest = np.linalg.norm(rel_pos + rel_vel * t_star[:, None], axis=-1) - radii - robot_radius
+    chosen = np.lexsort((clearance, np.minimum(closest, clearance)))[:n_max]
+    return chosen[np.argsort(clearance[chosen], kind="stable")]
 
 
 def canonical_rotation(goal: np.ndarray) -> np.ndarray:
@@ -155,7 +181,7 @@ def build_condition(
     pos = np.asarray(positions, float).reshape(n, 2) @ rot.T
     vel = np.asarray(velocities, float).reshape(n, 2) @ rot.T
     clearance = np.linalg.norm(pos, axis=-1) - np.asarray(radii, float) - robot_radius
-    order = np.argsort(clearance, kind="stable")[: spec.n_max]
+    order = slot_order(clearance, pos, vel - v, np.asarray(radii, float), robot_radius, spec.n_max, spec.slot_rule)
     h = spec.history
     agent_hist = np.zeros((spec.n_max, h, 2), np.float32)
     hist_valid = np.zeros((spec.n_max, h), bool)

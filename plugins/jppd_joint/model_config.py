@@ -28,6 +28,7 @@ class ModelConfig(BaseModel):
     | sigma_data | 1.0 | [m] scale of the displacement targets (set from the data) |
     | occ_hidden | 128 | DSPG occupancy MLP width |
     | ego_extras | () | optional ego features (ego_context.py): `route` (direction along the static shortest path), `rest` (time at rest), `progress` (time without progress to the goal) |
+    | slot_rule | clearance | with more participants than slots, who takes them: `clearance` (closest surface now) or `approach` (closest surface within the next 3 s at constant velocities; features.slot_order) |
     | shortcut | false | the network also reads the step size d of a sampler step (a shortcut model, Frans et al. 2024): made by distillation (`jppd train configs/distill_jppd.yaml`, training/distill.py) for the few-step `sampler: shortcut`; d = 0 is the flow's instantaneous field |
     | role | joint | `joint` (JPPD: every row generated), `predictor` (BLADE stage 1: participant rows only, the robot row absent), `planner` (BLADE stage 2: the robot row generated, participant rows given and frozen) |
     """
@@ -53,7 +54,8 @@ class ModelConfig(BaseModel):
     role: Literal["joint", "predictor", "planner"] = "joint"
     ego_extras: tuple[Literal["route", "rest", "progress"], ...] = ()
     shortcut: bool = False
+    slot_rule: Literal["clearance", "approach"] = "clearance"
 
     def feature_spec(self) -> FeatureSpec:
         return FeatureSpec(self.n_max, self.history, self.horizon, self.dt, self.grid, self.grid_resolution,
-                           tuple(self.ego_extras))
+                           tuple(self.ego_extras), self.slot_rule)

@@ -158,7 +158,8 @@ class JointPlanner(Planner):
         expected = "planner" if self.predicts_separately else "joint"
         self.model, self.meta = load_model(p.checkpoint, expected, context, "planner.params.checkpoint",
                                            p.checkpoint_sha256, trusts_checkpoints(p, context))
-        self.cfg = self.model.cfg
+        # slot_rule: who takes the model's slots in a crowd (features.slot_order); null: as trained
+        self.cfg = self.model.cfg if p.slot_rule is None else self.model.cfg.model_copy(update={"slot_rule": p.slot_rule})
         self.k_out = context.horizon_steps  # a shorter horizon is served by truncation
         torch.set_num_threads(p.threads)
         self.sampler = JointSampler(self.model, p.steps, p.samples, p.method,

@@ -48,6 +48,9 @@ class JointPlannerParams(SamplingParams):
     # flow: the flow integrated in `steps` (the reference); shortcut: a distilled shortcut checkpoint's
     # few-step jumps (default checkpoint SHORTCUT_CHECKPOINT; sampler.py, training/distill.py)
     sampler: Literal["flow", "shortcut"] = "flow"
+    # who takes the n_max slots when more participants are tracked (features.slot_order); null: the
+    # checkpoint's rule (a model trained with the other one sees crowds it was not trained on)
+    slot_rule: Literal["clearance", "approach"] | None = None
 
     @model_validator(mode="before")
     @classmethod

@@ -180,6 +180,8 @@ def build_windows(data_dir: str | Path, spec: FeatureSpec, stride: int = 1, limi
     tag = f"c{COLLISION_CUT}n{spec.n_max}h{spec.history}k{spec.horizon}g{spec.grid}r{spec.grid_resolution}s{stride}e{len(files)}"
     if spec.ego_extras:  # other ego features, other windows (the tag of a spec without them is unchanged)
         tag += "x" + "-".join(spec.ego_extras)
+    if spec.slot_rule != "clearance":  # other slots in crowded windows
+        tag += "s" + spec.slot_rule
     if drop_outcomes:
         tag += "d" + "-".join(sorted(drop_outcomes))
     cache = data_dir / f"windows-{tag}.npz"
