@@ -13,7 +13,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from jppd_core import errors
 
@@ -34,8 +34,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         registry.info("planner", args.planner)  # unknown name: a clear error before any work
     scenario = run_scenario_file(args.scenario, args.set or (), args.planner)
     out = Path(args.out) if args.out else None
-    if out is None and (args.plot or args.record):  # the files need a home; say where
+    if out is None and (args.plot or args.record or args.mcap):  # the files need a home; say where
         out = Path("runs") / scenario.name
+    cycle_log = mcap_logs(scenario, args.scenario, out) if args.mcap and out is not None else None
     if out is not None:  # before any episode: an unwritable folder would lose them all
         ensure_writable_dir(out, "--out" if args.out else "the default output folder")
     seeds = describe_episode_seeds([args.seed], args.episodes, [scenario.seeds.episode_stride])
@@ -44,15 +45,36 @@ def _cmd_run(args: argparse.Namespace) -> int:
     lock = OutputLock(out, "jppd " + " ".join(getattr(args, "argv", None) or ["run", args.scenario])) if out else None
     try:  # one run per folder: two appending to one episodes.jsonl would interleave
         result = run_scenario(scenario, registry, args.episodes, args.seed, out, planner=args.planner,
-                              record=args.record, plot=args.plot, trust_checkpoint=args.trust_checkpoint)
+                              record=args.record, plot=args.plot, trust_checkpoint=args.trust_checkpoint,
+                              cycle_log=cycle_log)
     finally:
         if lock is not None:
             lock.release()
     print(format_summary_table(result.summary))
     if out is not None:
         print(f"results in {out}/ (episodes.jsonl, timings.jsonl, summary.json"
-              f"{', PNGs' if args.plot else ''}{', .rrd recordings' if args.record else ''})")
+              f"{', PNGs' if args.plot else ''}{', .rrd recordings' if args.record else ''}"
+              f"{', .mcap logs' if args.mcap else ''})")
     return 0
+
+
+def mcap_logs(scenario: Any, scenario_file: str, out: Path) -> Callable[[int], Any]:
+    """``jppd run --mcap``: episode seed -> the ``EpisodeMcapLog`` writing ``out/episode_SEED.mcap``.
+
+    Raises:
+        UserError: the [mcap] extra is not installed (checked here, before any episode).
+    """
+    import importlib.util
+
+    from jppd_core.runner import episode_stem
+
+    absent = [m for m in ("mcap", "rosbags") if importlib.util.find_spec(m) is None]
+    if absent:
+        raise errors.UserError(f"--mcap: needs the [mcap] extra, which is not installed (no module "
+                               f"{', '.join(absent)}): pip install 'jppd[mcap]'")
+    from jppd_core.deploy.mcap_log import EpisodeMcapLog
+
+    return lambda seed: EpisodeMcapLog(out / f"{episode_stem(seed)}.mcap", scenario, scenario_file, seed)
 
 
 def note_third_party(registry: Any) -> None:
@@ -140,6 +162,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--trust-checkpoint", action="store_true",
                      help="load checkpoints that have no recorded sha256 (said on stderr, logged in run.json)")
     run.add_argument("--plot", action="store_true", help="write a PNG per episode (to --out, default runs/SCENARIO)")
+    run.add_argument("--mcap", action="store_true",
+                     help="write an MCAP log per episode, every cycle as jppd deploy --log writes it (ROS 2 "
+                          "messages; needs jppd[mcap]; to --out, default runs/SCENARIO)")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario key, e.g. participants.scripted.count=16 (repeatable)")
     run.set_defaults(func=_cmd_run)

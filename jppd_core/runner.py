@@ -3,7 +3,8 @@
 Files in ``out``: ``episodes.jsonl`` (one object per episode, deterministic for a seed),
 ``timings.jsonl`` (wall-clock latencies, which legitimately vary), ``summary.json``, ``run.json``
 (what the episodes are of: scenario fingerprint, planner, suite seed, simulator), and with
-``plot``/``record`` a PNG / rerun ``.rrd`` per episode.
+``plot``/``record`` a PNG / rerun ``.rrd`` per episode (named by ``episode_stem``), and what a
+``cycle_log`` writes from each cycle (``jppd run --mcap``: an MCAP log per episode).
 
 Each episode is appended to ``episodes.jsonl`` and ``timings.jsonl`` (flushed and fsynced) as it
 finishes, after its PNG / ``.rrd``; a rerun of the same command into the same ``out`` keeps the
@@ -60,6 +61,22 @@ def episode_record(history: EpisodeHistory, scenario: config.Scenario, seed: int
     return record
 
 
+def episode_stem(episode_seed: int) -> str:
+    """The name (no suffix) of an episode's files in ``out``: ``episode_00042`` for seed 42."""
+    return f"episode_{episode_seed:05d}"
+
+
+def _run_logged(loop: ClosedLoop, episode_seed: int, log: Any) -> EpisodeHistory:
+    """``loop.run(episode_seed)`` cycle by cycle, each ``StepResult`` given to ``log.step``; ``log`` closed."""
+    try:
+        loop.reset(episode_seed)
+        while not loop.done:
+            log.step(loop.step())
+        return loop.history()
+    finally:
+        log.close()
+
+
 @dataclass
 class RunResult:
     episodes: list[dict[str, Any]]
@@ -78,6 +95,7 @@ def run_episodes(
     progress: bool = False,
     done: dict[int, tuple[dict[str, Any], dict[str, Any] | None]] | None = None,
     on_finished: Callable[[dict[str, Any], dict[str, Any]], None] | None = None,
+    cycle_log: Callable[[int], Any] | None = None,
 ) -> RunResult:
     """Play ``episodes`` episodes of suite seed ``seed`` (episode seeds ``stride * seed + e``).
 
@@ -86,6 +104,8 @@ def run_episodes(
         done: episode index -> (record, timing or None) of episodes finished by an earlier,
             interrupted run; they are not played again and take their place in the result.
         on_finished: called with (record, timing) after ``on_episode``, for each episode played.
+        cycle_log: called with the episode seed before each episode played; what it returns gets
+            ``step(result)`` for every control cycle and ``close()`` when the episode ends.
     """
     done = done or {}
     loop = ClosedLoop(scenario, stack) if len(done) < episodes else None
@@ -101,7 +121,7 @@ def run_episodes(
                 timings.append(timing)
             continue
         es = derive_seed(seed, e, scenario.seeds.episode_stride)
-        history = loop.run(es)
+        history = loop.run(es) if cycle_log is None else _run_logged(loop, es, cycle_log(es))
         record = episode_record(history, scenario, seed, e)
         timing = {"episode_seed": es, "planner": history.planner, "stages": latency_summary(history)}
         records.append(record)
@@ -220,12 +240,14 @@ def write_results(out: Path, result: RunResult) -> None:
 
 def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: int, out: Path | None,
                  planner: str | None = None, record: bool = False, plot: bool = False,
-                 progress: bool = True, trust_checkpoint: bool = False) -> RunResult:
+                 progress: bool = True, trust_checkpoint: bool = False,
+                 cycle_log: Callable[[int], Any] | None = None) -> RunResult:
     """Build the stack (optionally with another planner), run, and write everything to ``out``.
 
     ``trust_checkpoint`` lets components load checkpoints without a recorded sha256 (they say so on
     stderr); it is logged in ``run.json``, as are the plugins loaded (``Registry.plugin_record``:
-    every third-party provider by name and origin) in each session's entry.
+    every third-party provider by name and origin) in each session's entry. ``cycle_log``: as
+    ``run_episodes`` (``jppd run --mcap`` passes one writing ``out/episode_SEED.mcap``).
     """
     if (plot or record) and out is None:
         raise ValueError("run_scenario: plot and record write into out; give an output directory")
@@ -243,7 +265,7 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
         from jppd_core.record import plot_episode, record_episode
 
         out.mkdir(parents=True, exist_ok=True)
-        stem = f"episode_{history.episode_seed:05d}"
+        stem = episode_stem(history.episode_seed)
         from jppd_core.sim.layout import build_static_map
 
         world = episode_scenario(scenario, history.episode_seed).world  # a world.layout draws one per seed
@@ -256,7 +278,8 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
             record_episode(history, static_map, out / f"{stem}.rrd", plans=history.planned_trajectories)
 
     if out is None:
-        return run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress)
+        return run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress,
+                            cycle_log=cycle_log)
     from jppd_core.suite import scenario_fingerprint
 
     same = stack.planner_name == scenario.stack.planner.type
@@ -274,7 +297,7 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
         print(f"resuming {out}: {len(log.done)} of {episodes} episode(s) already done", file=sys.stderr, flush=True)
     try:
         result = run_episodes(scenario, stack, episodes, seed, on_episode=side_files, progress=progress,
-                              done=log.done, on_finished=log.append)
+                              done=log.done, on_finished=log.append, cycle_log=cycle_log)
     finally:
         log.close()
     write_results(out, result)  # the same rows, in episode order: rewritten whole, then renamed

@@ -17,11 +17,15 @@ file, the scenario text, the overrides, the seed) so ``jppd replay`` rebuilds th
 writer writes no chunks (records go straight to the file) and flushes after each cycle: a
 killed process leaves every finished cycle readable (``jppd replay`` reports where it stops).
 Needs ``jppd[mcap]``.
+
+``EpisodeMcapLog`` writes one ``jppd run --mcap`` episode in the same format (metadata ``writer``:
+``jppd run``).
 """
 
 from __future__ import annotations
 
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +37,10 @@ JSON_SCHEMA = json.dumps({"type": "object"}).encode()
 
 
 class McapLog:
-    def __init__(self, path: str, dc: Any):
+    """The log of one deployment ``dc``; ``scenario_text`` (default: the scenario file's text) and
+    ``writer`` (the program that wrote it) go into the ``jppd_deploy`` metadata record."""
+
+    def __init__(self, path: str, dc: Any, scenario_text: str | None = None, writer: str = "jppd deploy"):
         from mcap.writer import CompressionType, Writer
 
         self.path = Path(path)
@@ -41,17 +48,17 @@ class McapLog:
         self.dc = dc
         self._f = open(self.path, "wb")
         self._w = Writer(self._f, use_chunking=False, compression=CompressionType.NONE)
-        self._w.start(profile="ros2", library="jppd deploy")
+        self._w.start(profile="ros2", library=writer)
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq = 0
         self._closed = False
         topics = dc.topics
         self.topic = dict(topics)
-        scen_text = Path(dc.scenario_path).read_text()
+        scen_text = Path(dc.scenario_path).read_text() if scenario_text is None else scenario_text
         self._w.add_metadata("jppd_deploy", {
-            "config": str(dc.path), "scenario_path": str(dc.scenario_path), "scenario_text": scen_text,
-            "overrides": json.dumps(list(dc.overrides)), "seed": str(dc.seed), "transport": dc.transport,
+            "writer": writer, "config": str(dc.path), "scenario_path": str(dc.scenario_path),
+            "scenario_text": scen_text, "overrides": json.dumps(list(dc.overrides)), "seed": str(dc.seed), "transport": dc.transport,
             "mode": dc.mode, "topics": json.dumps(topics), "frames": json.dumps(dc.frames.__dict__),
             "goal": json.dumps(dc.goal), "ros2_distro": R.DISTRO})
         self._f.flush()
@@ -140,6 +147,60 @@ class McapLog:
                 "overruns": json.dumps(report.overruns), "steps": str(report.steps)})
         self._w.finish()
         self._f.close()
+
+
+class EpisodeMcapLog:
+    """One ``jppd run --mcap`` episode in ``jppd deploy --log``'s format, one record set per cycle.
+
+    Each closed-loop cycle is logged as a lockstep deployment logs its cycle: the observation as the
+    wire carries it (``robot_sim.sensor_messages``: float32 scan in the base frame, odometry,
+    localization, goal), the command as the body-frame Twist with its heartbeat, the plan, the
+    futures and ``/jppd/cycle``. The metadata holds the scenario as it ran (every key resolved, the
+    overrides applied) and the episode seed. The robot-free warm-up is not logged, and the
+    simulator's cycle saw the float64 scan and the detections, so ``jppd replay`` refuses these
+    logs (``writer: jppd run``).
+
+    Args:
+        path: the ``.mcap`` file (its folder is created).
+        scenario: the validated scenario the episode plays.
+        scenario_file: the scenario file it was read from (recorded as given).
+        episode_seed: the episode's seed (world and component streams).
+    """
+
+    def __init__(self, path: str | Path, scenario: Any, scenario_file: str, episode_seed: int):
+        import yaml
+
+        from jppd_core.deploy.config import DeployConfig
+
+        dc = DeployConfig(path=str(scenario_file), scenario_path=str(scenario_file), scenario=scenario,
+                          seed=int(episode_seed), mode="lockstep", log=str(path))
+        text = yaml.safe_dump(scenario.model_dump(mode="json"), sort_keys=False)
+        self.frames = dc.frames
+        self.log = McapLog(str(path), dc, scenario_text=text, writer="jppd run")
+        self.steps = 0
+        self.outcome: str | None = None
+
+    def step(self, result: Any) -> None:
+        """Log one ``ClosedLoop.step`` result (its observation, command, plan, futures, filter)."""
+        from jppd_core.deploy.messages import body_twist
+        from jppd_core.deploy.robot_sim import sensor_messages
+        from jppd_core.deploy.runtime import Tick
+
+        obs = result.observation
+        self.steps += 1
+        stamp = float(obs.stamp)
+        goal = obs.frame.points_to_world(obs.goal.position)
+        inputs = sensor_messages(obs, stamp, goal, self.frames, self.steps)
+        twist = body_twist(result.command, obs.frame, obs.robot.heading + obs.frame.yaw)
+        self.log.tick(Tick(self.steps, time.time(), stamp, twist, "cycle", result, cycle_s=result.latencies.cycle,
+                           started=True, new_scan=obs.scan is not None), inputs)
+        self.outcome = result.outcome or self.outcome
+
+    def close(self) -> None:
+        """Write the ``jppd_report`` record (outcome, steps) and the footer."""
+        from jppd_core.deploy.runtime import Report
+
+        self.log.close(Report(outcome=self.outcome or "stopped", steps=self.steps))
 
 
 def read_log(path: str) -> tuple[dict[str, str], list[tuple[str, str | None, Any]], int | None, str | None]:

@@ -36,6 +36,9 @@ def replay(path: str, tolerance: float = 1e-9) -> dict[str, Any]:
     if not meta:
         where = f" (unreadable from byte {offset}: {why})" if offset is not None else ""
         raise errors.UserError(f"{path}: no jppd_deploy metadata record{where}; expected a log of jppd deploy --log")
+    if meta.get("writer") == "jppd run":
+        raise errors.UserError(f"{path}: written by jppd run --mcap (simulated cycles, warm-up not logged); expected a "
+                               f"log of jppd deploy --log to replay")
     topics = json.loads(meta["topics"])
     with tempfile.TemporaryDirectory() as tmp:
         scen = Path(tmp) / Path(meta["scenario_path"]).name

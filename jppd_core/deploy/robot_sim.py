@@ -7,6 +7,7 @@ models; localization is the true pose, as ``ClosedLoop`` without faults), ``actu
 steps the world one control period with the body-frame command (actuator limits, physics) and
 returns the episode's outcome once it ends (collision > success > time limit, as ``ClosedLoop``).
 The first ``episode.history_steps`` cycles are the robot-free warm-up; their commands are ignored.
+``sensor_messages`` (an observation as those messages) also gives ``jppd run --mcap`` its logged inputs.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from jppd_core import config
 from jppd_core.deploy.messages import OdomMsg, PoseMsg, ScanMsg, SensorFrame, TwistMsg, scan_message, world_velocity
 from jppd_core.layouts import episode_scenario
 from jppd_core.sim.world import World
+from jppd_core.types import Observation
 
 
 @dataclass(frozen=True)
@@ -53,21 +55,7 @@ class RobotSim:
 
     def sense(self) -> SensorFrame:
         """The messages of the world's current state (time ``world.time``)."""
-        w, f = self.world, self.frames
-        obs = w.observe()
-        heading = obs.robot.heading + obs.frame.yaw  # the pose observe() used (true pose, or the start in warm-up)
-        t = float(w.time)
-        # observe() adds (heading - frame.yaw) to the body-frame beams: take it off again
-        scan = scan_message(obs.scan, heading - obs.frame.yaw, f.scan) if obs.scan is not None else None
-        odo = obs.odometry
-        c, s = np.cos(odo.pose[2]), np.sin(odo.pose[2])
-        v = np.asarray(odo.velocity, float)
-        odom = OdomMsg.of(t, f.odom, f.base, float(odo.pose[0]), float(odo.pose[1]), float(odo.pose[2]),
-                          float(c * v[0] + s * v[1]), float(-s * v[0] + c * v[1]), float(odo.yaw_rate))
-        origin = obs.frame.origin
-        pose = PoseMsg.of(t, f.map, float(origin[0]), float(origin[1]), float(heading))
-        goal = PoseMsg.of(t, f.map, float(self.goal[0]), float(self.goal[1]), 0.0)
-        return SensorFrame(scan=scan, odom=odom, pose=pose, goal=goal, seq=self.seq)
+        return sensor_messages(self.world.observe(), float(self.world.time), self.goal, self.frames, self.seq)
 
     def actuate(self, twist: TwistMsg) -> str | None:
         """One control period with ``twist`` (ignored in warm-up); the outcome once the episode ends."""
@@ -90,3 +78,27 @@ class RobotSim:
         elif w.time >= w.time_limit - 1e-9:
             self.outcome = "timeout"
         return self.outcome
+
+
+def sensor_messages(obs: Observation, t: float, goal: np.ndarray, frames: Frames, seq: int) -> SensorFrame:
+    """An observation as a robot sends it: the scan (base frame), odometry, localization and goal.
+
+    Args:
+        obs: the simulator's observation (planning frame; its origin and heading are the pose used).
+        t: [s] the stamp of every message.
+        goal: (2,) [m] the goal in the map frame.
+        frames: the frame ids.
+        seq: the sequence number of the frame.
+    """
+    heading = obs.robot.heading + obs.frame.yaw  # the pose observe() used (true pose, or the start in warm-up)
+    # observe() adds (heading - frame.yaw) to the body-frame beams: take it off again
+    scan = scan_message(obs.scan, heading - obs.frame.yaw, frames.scan) if obs.scan is not None else None
+    odo = obs.odometry
+    c, s = np.cos(odo.pose[2]), np.sin(odo.pose[2])
+    v = np.asarray(odo.velocity, float)
+    odom = OdomMsg.of(t, frames.odom, frames.base, float(odo.pose[0]), float(odo.pose[1]), float(odo.pose[2]),
+                      float(c * v[0] + s * v[1]), float(-s * v[0] + c * v[1]), float(odo.yaw_rate))
+    origin = obs.frame.origin
+    pose = PoseMsg.of(t, frames.map, float(origin[0]), float(origin[1]), float(heading))
+    goal_msg = PoseMsg.of(t, frames.map, float(goal[0]), float(goal[1]), 0.0)
+    return SensorFrame(scan=scan, odom=odom, pose=pose, goal=goal_msg, seq=seq)
