@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 from pathlib import Path
 
@@ -27,7 +26,6 @@ from jppd_joint.training.losses import LossWeights, joint_loss
 
 from ethucy_scenes import write_walkers
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = dr.DiffusionRowParams(d_model=32, blocks=1, heads=2, batch=16, steps=3, warmup=0)
 
 
@@ -301,7 +299,7 @@ def test_checkpoint_round_trip_role_and_tampering(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("name", ["diffusion_predictor", "jppd"])
-def test_missing_checkpoint_exits_2_then_the_script_trains_it(
+def test_missing_checkpoint_exits_2_then_predict_train_trains_it(
         name: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     assert name in MODELS
     data = tmp_path / "data"
@@ -313,23 +311,19 @@ def test_missing_checkpoint_exits_2_then_the_script_trains_it(
     assert cli.main(args) == 2
     err = capsys.readouterr().err
     assert str(tmp_path / "ck" / f"{name}__biwi_hotel.pt") in err
-    assert f"benchmarks/train_ethucy_diffusion.py --data DIR --scene SPLIT --model {name}" in err
-    assert "Traceback" not in err
-    spec = importlib.util.spec_from_file_location("train_ethucy_diffusion",
-                                                  ROOT / "benchmarks" / "train_ethucy_diffusion.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    argv = ["--data", str(data), "--scene", "eth", "--model", name, "--steps", "2", "--out", str(tmp_path / "ck"),
-            "--work", str(tmp_path / "work")]
-    assert script.main(argv) == 0
+    assert f"jppd predict-train --data {data} --scene eth --models {name} --checkpoint-dir {tmp_path / 'ck'}" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    argv = ["predict-train", "--data", str(data), "--scene", "eth", "--models", name, "--steps", "2", "--out",
+            str(tmp_path / "ck"), "--work", str(tmp_path / "work"), "--force"]
+    assert cli.main(argv) == 0
     capsys.readouterr()
     info = json.loads((tmp_path / "ck" / f"{name}__biwi_hotel.json").read_text())
     assert info["meta"]["train_scenes"] == ["biwi_hotel"] and info["params"]["steps"] == 2  # never the test scene
     assert (tmp_path / "work" / f"{name}__biwi_hotel.state.pt").is_file()
-    assert script.main(argv + ["--steps", "3"]) == 2  # the last --steps wins: a different run
+    assert cli.main(argv + ["--steps", "3"]) == 2  # the last --steps wins: a different run
     assert "training state of another run" in capsys.readouterr().err
     first, _, _ = dr.load_row(tmp_path / "ck" / f"{name}__biwi_hotel.pt", name)
-    assert script.main(argv) == 0  # the same run again: resumes from its finished state
+    assert cli.main(argv) == 0  # the same run again (--force): resumes from its finished state
     assert "resuming from" in capsys.readouterr().out
     again, _, _ = dr.load_row(tmp_path / "ck" / f"{name}__biwi_hotel.pt", name)
     for k, v in first.state_dict().items():

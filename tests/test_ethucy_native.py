@@ -158,24 +158,21 @@ def test_replay_planner_names_resolve_to_the_fold_without_the_scene(tmp_path: Pa
     with pytest.raises(UserError) as exc:
         planner_spec("jppd@finetune", tmp_path, "students003")
     assert "biwi_eth+biwi_hotel+crowds_zara03" in exc.value.lines[0]  # UNIV's training scenes
-    assert "train_ethucy_native.py" in exc.value.lines[1]
+    assert "jppd predict-train --data DIR --scene SPLIT --models jppd_native@finetune" in exc.value.lines[0]
+    assert len(exc.value.lines) == 1
     with pytest.raises(UserError, match="only jppd"):
         planner_spec("orca@mmd", tmp_path, "students003")
     with pytest.raises(UserError, match="no split's test scene"):
         planner_spec("jppd@mmd", tmp_path, "crowds_zara03")
 
 
-def test_training_script_refuses_a_missing_synthetic_set_with_exit_2(tmp_path: Path, capsys) -> None:
-    import importlib.util
+def test_predict_train_refuses_a_missing_synthetic_set_with_exit_2(tmp_path: Path, capsys) -> None:
+    from jppd_core import cli
 
-    root = Path(__file__).resolve().parents[1]
-    spec = importlib.util.spec_from_file_location("train_ethucy_native", root / "benchmarks" / "train_ethucy_native.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
     for name in ("biwi_eth", "students001", "students003"):
         write_walkers(tmp_path, name, 2, 12, seed=len(name))
-    rc = script.main(["--data", str(tmp_path), "--synthetic", str(tmp_path / "nothing"), "--scene", "univ",
-                      "--regime", "finetune", "--work", str(tmp_path / "work"), "--out", str(tmp_path / "out")])
+    rc = cli.main(["predict-train", "--data", str(tmp_path), "--synthetic", str(tmp_path / "nothing"), "--scene", "univ",
+                   "--models", "jppd_native@finetune", "--work", str(tmp_path / "work"), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
     assert rc == 2 and "manifest.jsonl: not found" in err and "Traceback" not in err
     assert not (tmp_path / "out").exists() and not (tmp_path / "work").exists()  # nothing half-written

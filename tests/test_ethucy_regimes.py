@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 from pathlib import Path
 
@@ -16,7 +15,6 @@ from jppd_core import cli
 from jppd_core.errors import UserError
 from jppd_core.sim.recorded import load_recording
 from jppd_ethucy import diffusion_rows as dr
-from jppd_ethucy import models
 from jppd_ethucy import regimes as rg
 from jppd_ethucy.social_lstm import group_ids
 from jppd_ethucy.synthetic import load_synthetic, robot_condition
@@ -26,7 +24,6 @@ from jppd_joint.checkpoint import sha256_of
 from jppd_joint.features import FeatureSpec, build_condition, canonical_rotation
 from jppd_joint.synthetic import synthetic_episode
 
-ROOT = Path(__file__).resolve().parents[1]
 TINY = dr.DiffusionRowParams(d_model=32, blocks=1, heads=2, batch=16, steps=3, warmup=0, lr=1e-3)
 
 
@@ -86,11 +83,9 @@ def _scene_file(d: Path, name: str, speed: float = 1.0, peds: int = 3, rows: int
     return path
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("train_ethucy_regimes", ROOT / "benchmarks" / "train_ethucy_regimes.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def _train(args: list[str]) -> int:
+    """``jppd predict-train ARGS``."""
+    return cli.main(["predict-train", *args])
 
 
 # --- synthetic windows ---------------------------------------------------------------------------
@@ -202,27 +197,29 @@ def _split_dir(d: Path, test_speed: float) -> Path:
     return d
 
 
-def test_the_script_resumes_and_its_mmd_run_never_reads_the_test_scene(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_predict_train_resumes_and_its_mmd_run_never_reads_the_test_scene(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     sim = _sim_dir(tmp_path / "sim", [_episode(1000 + i, speed=1.4) for i in range(2)], [1000, 1001])
-    script = _script()
     ck = tmp_path / "ck"
-    base = ["--model", "jppd", "--synthetic", str(sim), "--out", str(ck), "--threads", "1"]
-    zero_args = base + ["--regime", "zero_shot", "--steps", "2", "--work", str(tmp_path / "w0")]
-    assert script.main(zero_args) == 0
+    data0 = _split_dir(tmp_path / "data0", 1.0)
+    base = ["--synthetic", str(sim), "--out", str(ck), "--threads", "1", "--scene", "eth"]
+    zero_args = base + ["--data", str(data0), "--models", "jppd@zero_shot", "--steps", "2", "--work", str(tmp_path / "w0")]
+    assert _train(zero_args) == 0
     first, _, _ = rg.load_regime(ck / "jppd@zero_shot__synthetic.pt", "jppd", "zero_shot")
-    assert script.main(zero_args + ["--steps", "3"]) == 2  # another run's state: refused
+    assert _train(zero_args) == 0  # up to date: not retrained
+    assert "jppd@zero_shot: up to date" in capsys.readouterr().out
+    assert _train(zero_args + ["--steps", "3", "--force"]) == 2  # another run's state: refused
     assert "training state of another run" in capsys.readouterr().err
-    assert script.main(zero_args) == 0  # the same run: resumes from its saved state, same weights
+    assert _train(zero_args + ["--force"]) == 0  # the same run: resumes from its saved state, same weights
     assert "resuming from" in capsys.readouterr().out
     again, _, _ = rg.load_regime(ck / "jppd@zero_shot__synthetic.pt", "jppd", "zero_shot")
     for k, v in first.state_dict().items():
         assert torch.equal(v, again.state_dict()[k]), k
     weights = []
     for k, speed in enumerate((1.0, 50.0)):  # an impossible 50 m/s test scene
-        data = _split_dir(tmp_path / f"data{k}", speed)
-        args = base + ["--regime", "mmd", "--data", str(data), "--scene", "eth", "--steps", "3", "--lambda", "5",
-                       "--work", str(tmp_path / f"w{k + 1}")]
-        assert script.main(args) == 0
+        data = _split_dir(tmp_path / f"data{k}", speed) if k else data0
+        args = base + ["--models", "jppd@mmd", "--data", str(data), "--steps", "3", "--mmd-lambda", "5",
+                       "--work", str(tmp_path / f"w{k + 1}"), "--force"]
+        assert _train(args) == 0
         path = ck / "jppd@mmd__hotel_like+zara_like.pt"
         net, _, meta = rg.load_regime(path, "jppd", "mmd")
         assert meta["train_scenes"] == ["hotel_like", "zara_like"] and meta["final_loss"]["mmd"] > 0
@@ -285,13 +282,14 @@ def test_the_mmd_term_moves_predicted_speeds_toward_the_real_ones(tmp_path: Path
 # --- finetune, resume, checkpoints, CLI -------------------------------------------------------------
 
 
-def test_finetune_starts_from_the_zero_shot_weights(tmp_path: Path) -> None:
+def test_finetune_starts_from_the_zero_shot_weights(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     sim = _sim_dir(tmp_path / "sim", [_episode(1000, speed=1.4)], [1000])
     syn = load_synthetic(sim)
     (tmp_path / "real").mkdir()
     real = [load_recording(_scene_file(tmp_path / "real", "a"))]
     ck = tmp_path / "ck"
-    with pytest.raises(UserError, match="train_ethucy_regimes.py .*--regime zero_shot"):
+    monkeypatch.setattr(dr, "DEFAULT_CHECKPOINT_DIR", tmp_path / "shipped")  # no shipped zero-shot to fall back on
+    with pytest.raises(UserError, match="jppd predict-train .*--models jppd@zero_shot"):
         rg.train_and_save_regime("jppd", "finetune", ck, train=real, params=TINY)
     zpath, zero = rg.train_and_save_regime("jppd", "zero_shot", ck, synthetic=syn, params=TINY)
     path, net = rg.train_and_save_regime("jppd", "finetune", ck, train=real, params=TINY.model_copy(update={"steps": 0}))
@@ -332,20 +330,18 @@ def test_interrupted_regime_training_resumes_to_the_same_weights(tmp_path: Path)
 
 def test_missing_regime_checkpoint_exits_2_with_the_training_command(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    # models.MODELS does not list the regime rows yet (docs/ethucy.md): register them for this test
-    for name, factory in rg.regime_models().items():
-        monkeypatch.setitem(models.MODELS, name, factory)
     data = _split_dir(tmp_path / "data", 1.0)
     monkeypatch.setattr(dr, "DEFAULT_CHECKPOINT_DIR", tmp_path / "ck")
     for name, stem in (("diffusion_predictor@zero_shot", "synthetic"), ("jppd@mmd", "hotel_like+zara_like")):
         args = ["predict-eval", "--data", str(data), "--scene", "eth", "--model", name, "--samples", "2"]
         assert cli.main(args) == 2
         err = capsys.readouterr().err
-        model, regime = name.split("@")
         assert str(tmp_path / "ck" / f"{name}__{stem}.pt") in err and "Traceback" not in err
-        assert f"train_ethucy_regimes.py --data DIR --synthetic SIMDIR --scene SPLIT --model {model} --regime {regime}" in err
-    script = _script()
-    argv = ["--model", "jppd", "--regime", "finetune", "--data", str(data), "--scene", "eth", "--out",
-            str(tmp_path / "ck"), "--work", str(tmp_path / "w")]
-    assert script.main(argv) == 2  # no zero-shot checkpoint to start from
-    assert "--regime zero_shot" in capsys.readouterr().err
+        assert len(err.strip().splitlines()) == 1
+        assert f"jppd predict-train --data {data} --scene eth --models {name} --checkpoint-dir {tmp_path / 'ck'} " \
+               "--synthetic SIMDIR" in err
+    argv = ["--models", "jppd@finetune", "--data", str(data), "--scene", "eth", "--out", str(tmp_path / "ck"),
+            "--work", str(tmp_path / "w")]
+    assert _train(argv) == 2  # no zero-shot checkpoint to start from (none shipped here either)
+    err = capsys.readouterr().err
+    assert "--models jppd@finetune: starts from jppd@zero_shot" in err and len(err.strip().splitlines()) == 1

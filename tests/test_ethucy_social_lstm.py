@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
@@ -20,7 +19,6 @@ from jppd_ethucy.windows import ObservedWindows, Windows, make_windows
 from ethucy_scenes import write_walkers
 
 SMALL = sl.SocialLSTMParams(embed_dim=8, hidden_dim=16, steps=3, batch_windows=16)
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(autouse=True)
@@ -179,12 +177,11 @@ def test_missing_checkpoint_exits_2_naming_it_and_the_training_command(
     assert cli.main(args) == 2
     err = capsys.readouterr().err
     assert str(tmp_path / "ck" / "social_lstm__biwi_hotel.pt") in err
-    assert "benchmarks/train_ethucy_predictor.py" in err and "Traceback" not in err
-    # The training script writes exactly that checkpoint; predict-eval then runs.
-    spec = importlib.util.spec_from_file_location("train_ethucy_predictor", ROOT / "benchmarks" / "train_ethucy_predictor.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    assert script.main(["--data", str(data), "--scene", "eth", "--steps", "2", "--out", str(tmp_path / "ck")]) == 0
+    assert f"jppd predict-train --data {data} --scene eth --models social_lstm --checkpoint-dir {tmp_path / 'ck'}" in err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+    # The training command writes exactly that checkpoint; predict-eval then runs.
+    assert cli.main(["predict-train", "--data", str(data), "--scene", "eth", "--models", "social_lstm", "--steps", "2",
+                     "--out", str(tmp_path / "ck")]) == 0
     capsys.readouterr()
     info = json.loads((tmp_path / "ck" / "social_lstm__biwi_hotel.json").read_text())
     assert info["meta"]["train_scenes"] == ["biwi_hotel"]  # never the test scene

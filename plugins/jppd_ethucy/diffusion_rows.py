@@ -80,6 +80,7 @@ from jppd_joint.training.dataset import sigma_data
 
 from .social_lstm import data_fingerprint, group_ids
 from .adamw_loop import run_adamw
+from .checkpoint_hint import CheckpointNeeded
 from .sidecar import read_verified
 from .windows import OBS_STEPS, PRED_STEPS, ObservedWindows, Windows, backward_velocity, make_windows
 
@@ -87,7 +88,6 @@ FORMAT = "jppd-ethucy-diffusion/1"
 ROLES: dict[str, Literal["predictor", "joint"]] = {"diffusion_predictor": "predictor", "jppd": "joint"}
 # JPPD_CHECKPOINT_DIR's jppd_ethucy/checkpoints if set, else the clone's (jppd_core.checkpoints)
 DEFAULT_CHECKPOINT_DIR = checkpoint_dir("jppd_ethucy", Path(__file__).resolve().parent)
-TRAIN_COMMAND = "python benchmarks/train_ethucy_diffusion.py --data DIR --scene SPLIT --model {model}"
 DT = 0.4  # [s] between annotated steps
 PEDESTRIAN_RADIUS = 0.25  # [m] the recordings give none; the replay's default body radius
 MIN_HEADING_SPEED = 0.2  # [m/s] below this the last step's direction is annotation noise
@@ -471,21 +471,18 @@ def diffusion_factory(train: list[Recording], model: str, checkpoint_dir: str | 
     """The protocol's row ``model``: the checkpoint of exactly these training scenes.
 
     Raises:
-        UserError: no checkpoint (names it and the training command), or one trained on other data.
+        CheckpointNeeded: no checkpoint, or one trained on other data (one line with the command).
+        UserError: a checkpoint that fails verification (naming the file).
     """
     path = checkpoint_path(model, [r.name for r in train], checkpoint_dir)
     scenes = ", ".join(sorted(r.name for r in train))
-    command = (TRAIN_COMMAND.format(model=model) + f" --out {path.parent}"
-               " (DIR and SPLIT as given to predict-eval --data/--scene)")
     if not path.is_file():
         if not train_if_missing:
-            raise UserError([f"{model}: no checkpoint {path} for the training scenes {scenes}",
-                             f"train it with: {command}"])
+            raise CheckpointNeeded(model, path, f"no checkpoint for the training scenes {scenes}")
         train_and_save(model, train, path.parent)
     net, params, meta = load_row(path, model)
     if meta.get("train_fingerprint") != data_fingerprint(train):
-        raise UserError([f"{path}: trained on different data than these training scenes ({scenes})",
-                         f"retrain it with: {command}"])
+        raise CheckpointNeeded(model, path, f"trained on different data than these training scenes ({scenes})")
     return DiffusionRow(net, params.sampler_steps, params.method, params.threads)
 
 

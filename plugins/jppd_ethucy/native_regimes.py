@@ -52,6 +52,7 @@ from jppd_joint.training.losses import LossWeights, joint_loss
 
 from . import diffusion_rows as dr
 from .adamw_loop import run_adamw
+from .checkpoint_hint import CheckpointNeeded
 from .regimes import REGIMES, RegimeParams, predicted_statistics, real_statistics, statistics_mmd2
 from .social_lstm import data_fingerprint
 
@@ -61,8 +62,6 @@ EGO_STRIDE = 4  # [cycles] between two windows of one ego: one per annotation at
 ANNOTATION_STEPS = 4  # control cycles per annotation period (0.4 s / 0.1 s)
 BASE_CHECKPOINT = "jppd.pt"  # the shipped native model: trained on synthetic episodes only
 STEM = "jppd_native"
-TRAIN_COMMAND = ("python benchmarks/train_ethucy_native.py --data DIR --synthetic SIMDIR --scene SPLIT "
-                 "--regime {regime}")
 
 
 class NativeParams(BaseModel):
@@ -226,16 +225,19 @@ def checkpoint_path(regime: str, train_scenes: Sequence[str], directory: str | P
 
 
 def planner_checkpoint(regime: str, train: Sequence[Recording], directory: str | Path | None = None) -> Path:
-    """The checkpoint the replay's ``jppd@<regime>`` planner loads; UserError when missing or of other data."""
+    """The checkpoint the replay's ``jppd@<regime>`` planner loads.
+
+    Raises:
+        CheckpointNeeded: missing or of other data (one line with the command that trains it).
+    """
     path = checkpoint_path(regime, [r.name for r in train], directory)
     if regime == "zero_shot":
         return path
-    command = TRAIN_COMMAND.format(regime=regime)
     if not path.is_file():
-        raise UserError([f"jppd@{regime}: no checkpoint {path}", f"train it with: {command}"])
+        raise CheckpointNeeded(f"{STEM}@{regime}", path, "no checkpoint")
     _, meta = load_checkpoint(path)
     if meta.get("regime") != regime or meta.get("train_fingerprint") != data_fingerprint(train):
-        raise UserError([f"{path}: not a jppd@{regime} checkpoint of these training scenes", f"retrain it with: {command}"])
+        raise CheckpointNeeded(f"{STEM}@{regime}", path, "not a checkpoint of this regime and these training scenes")
     return path
 
 

@@ -1,4 +1,4 @@
-"""``jppd predict-eval --data DIR --scene NAME [--model constant_velocity] [--samples 20]``."""
+"""``jppd predict-eval --data DIR --scene NAME [--model constant_velocity] [--samples 20] [--checkpoint-dir DIR]``."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 from jppd_core.errors import UserError
 
 from .models import MODELS
-from .protocol import evaluate_split
+from .protocol import evaluate_split, load_predictor
 
 
 class _Parser(argparse.ArgumentParser):
@@ -27,6 +27,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", default="constant_velocity", help=f"one of {', '.join(sorted(MODELS))}")
     p.add_argument("--samples", type=int, default=20, help="samples per window for minADE/minFDE (default 20)")
     p.add_argument("--seed", type=int, default=0, help="sampling seed of the model")
+    p.add_argument("--checkpoint-dir", type=Path, default=None,
+                   help="folder of the learned rows' checkpoints (those `jppd predict-train --checkpoint-dir` wrote); "
+                        "default: the shipped plugins/jppd_ethucy/checkpoints")
     p.add_argument("--json", type=Path, default=None, help="also write the rows as JSON here")
     return p
 
@@ -34,7 +37,19 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str]) -> int:
     args = build_parser().parse_args(argv)
     scenes = [s for arg in args.scene for s in arg.split(",") if s]
-    rows = [evaluate_split(args.data, s, args.model, args.samples, args.seed) for s in scenes]
+    if args.samples < 1:
+        raise UserError(f"--samples {args.samples}: expected a positive integer")
+    # Every split's model first, so each missing checkpoint is reported (one line each) before any work.
+    predictors, problems = [], []
+    for s in scenes:
+        try:
+            predictors.append(load_predictor(args.data, s, args.model, args.checkpoint_dir))
+        except UserError as exc:
+            problems += [line for line in exc.lines if line not in problems]
+    if problems:
+        raise UserError(problems)
+    rows = [evaluate_split(args.data, s, args.model, args.samples, args.seed, predictor=m)
+            for s, m in zip(scenes, predictors)]
     print(f"| split | model | windows | minADE_{args.samples} | minFDE_{args.samples} | mean ADE | mean FDE |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:

@@ -30,7 +30,7 @@ canonical frame), flow-matching loss and sampler as the real-only rows; what cha
   (measured on the 2 m/s vs 1 m/s toy: MMD^2 did not decrease, the median speed rose). The real
   tracks are unlabelled in the sense that no real future is paired with its history: only the
   marginal statistics enter. The test scenes are never read
-  (the caller passes the training recordings; ``benchmarks/train_ethucy_regimes.py`` takes them
+  (the caller passes the training recordings; ``jppd predict-train`` takes them
   from ``loader.split_files``).
 - ``finetune``: the real-only rows' training (``diffusion_rows.training_samples``), starting from
   the zero-shot weights and their ``sigma_data``, for a fixed budget at a lower learning rate.
@@ -79,6 +79,7 @@ from jppd_joint.training.dataset import sigma_data
 
 from . import diffusion_rows as dr
 from .adamw_loop import run_adamw
+from .checkpoint_hint import CheckpointNeeded
 from .mmd import STATISTICS, mmd2, subsample, trajectory_statistics
 from .social_lstm import data_fingerprint, group_ids
 from .synthetic import SyntheticSet, robot_condition
@@ -87,8 +88,6 @@ from .windows import OBS_STEPS, PRED_STEPS, ObservedWindows, Windows, make_windo
 REGIMES = ("zero_shot", "mmd", "finetune")
 MODELS = tuple(dr.ROLES)  # diffusion_predictor, jppd
 SYNTHETIC_STEM = "synthetic"
-TRAIN_COMMAND = ("python benchmarks/train_ethucy_regimes.py --data DIR --synthetic SIMDIR --scene SPLIT "
-                 "--model {model} --regime {regime}")
 
 
 class RegimeParams(BaseModel):
@@ -335,16 +334,23 @@ def checkpoint_path(model: str, regime: str, train_scenes: Sequence[str] = (), d
     return dr.checkpoint_path(f"{model}@{regime}", scenes, directory)
 
 
-def train_command(model: str, regime: str, out: Path) -> str:
-    return TRAIN_COMMAND.format(model=model, regime=regime) + f" --out {out}"
+def zero_shot_path(model: str, directory: str | Path | None = None) -> Path:
+    """``<directory>/<model>@zero_shot__synthetic.pt``, else the shipped folder's (it reads no real
+    data, so the shipped one serves any data layout); the first when neither exists."""
+    path = checkpoint_path(model, "zero_shot", (), directory)
+    shipped = checkpoint_path(model, "zero_shot", (), None)
+    return shipped if not path.is_file() and shipped.is_file() else path
 
 
 def load_zero_shot(model: str, directory: str | Path | None = None) -> tuple[Path, JointModel, dict[str, Any]]:
-    """The zero-shot checkpoint a correction starts from; UserError (missing: with the command)."""
-    path = checkpoint_path(model, "zero_shot", (), directory)
+    """The zero-shot checkpoint a correction starts from (``zero_shot_path``).
+
+    Raises:
+        CheckpointNeeded: missing (one line with the command that trains it).
+    """
+    path = zero_shot_path(model, directory)
     if not path.is_file():
-        raise UserError([f"{model}@zero_shot: no checkpoint {path} (the corrections start from it)",
-                         f"train it with: {train_command(model, 'zero_shot', path.parent)}"])
+        raise CheckpointNeeded(f"{model}@zero_shot", path, "no checkpoint (the corrections start from it)")
     net, _, meta = load_regime(path, model, "zero_shot")
     return path, net, meta
 
@@ -371,22 +377,24 @@ def save_regime(path: Path, model: str, regime: str, net: JointModel, params: dr
 def regime_factory(train: list[Recording], name: str, checkpoint_dir: str | Path | None = None) -> dr.DiffusionRow:
     """The protocol's row ``<model>@<regime>``: its checkpoint for these training scenes.
 
-    zero_shot reads no real data, so its one checkpoint serves every split; mmd and finetune must
-    have been trained on exactly these training scenes (fingerprint).
+    zero_shot reads no real data, so its one checkpoint serves every split (``zero_shot_path``:
+    the shipped one when ``checkpoint_dir`` has none); mmd and finetune must have been trained on
+    exactly these training scenes (fingerprint).
     Raises:
-        UserError: no checkpoint (the path and the training command), or one of other data.
+        CheckpointNeeded: no checkpoint, or one of other data (one line with the command).
     """
     model, regime = parse_name(name)
-    path = checkpoint_path(model, regime, [r.name for r in train], checkpoint_dir)
-    command = train_command(model, regime, path.parent) + " (DIR and SPLIT as given to predict-eval)"
+    if regime == "zero_shot":
+        path = zero_shot_path(model, checkpoint_dir)
+    else:
+        path = checkpoint_path(model, regime, [r.name for r in train], checkpoint_dir)
+    scenes = ", ".join(sorted(r.name for r in train))
     if not path.is_file():
-        scenes = ", ".join(sorted(r.name for r in train))
         what = "" if regime == "zero_shot" else f" for the training scenes {scenes}"
-        raise UserError([f"{name}: no checkpoint {path}{what}", f"train it with: {command}"])
+        raise CheckpointNeeded(name, path, f"no checkpoint{what}")
     net, params, meta = load_regime(path, model, regime)
     if regime != "zero_shot" and meta.get("train_fingerprint") != data_fingerprint(train):
-        raise UserError([f"{path}: trained on different data than these training scenes",
-                         f"retrain it with: {command}"])
+        raise CheckpointNeeded(name, path, f"trained on different data than these training scenes ({scenes})")
     return dr.DiffusionRow(net, params.sampler_steps, params.method, params.threads)
 
 
@@ -449,4 +457,4 @@ def train_and_save_regime(model: str, regime: str, out_dir: str | Path | None = 
 
 __all__ = ["MODELS", "REGIMES", "RegimeParams", "checkpoint_path", "default_params", "load_regime", "load_zero_shot",
            "parse_name", "predicted_statistics", "real_fields", "real_statistics", "regime_factory", "regime_loss",
-           "regime_models", "save_regime", "synthetic_fields", "train_and_save_regime", "train_regime"]
+           "regime_models", "save_regime", "zero_shot_path", "synthetic_fields", "train_and_save_regime", "train_regime"]

@@ -54,13 +54,13 @@ from jppd_core.errors import UserError
 from jppd_core.sim.recorded import Recording
 from jppd_joint.checkpoint import sha256_of
 
+from .checkpoint_hint import CheckpointNeeded
 from .sidecar import read_verified
 from .windows import ObservedWindows, Windows, make_windows
 
 FORMAT = "jppd-ethucy-social-lstm/1"
 # JPPD_CHECKPOINT_DIR's jppd_ethucy/checkpoints if set, else the clone's (jppd_core.checkpoints)
 DEFAULT_CHECKPOINT_DIR = checkpoint_dir("jppd_ethucy", Path(__file__).resolve().parent)
-TRAIN_COMMAND = "python benchmarks/train_ethucy_predictor.py --data DIR --scene SPLIT"
 PREDICT_CHUNK = 8192  # rows (windows x samples) rolled out at once: bounds memory
 
 
@@ -425,18 +425,16 @@ def social_lstm_factory(train: list[Recording], checkpoint_dir: str | Path | Non
     """The protocol's ``social_lstm`` model: the checkpoint of exactly these training scenes.
 
     Raises:
-        UserError: no checkpoint (names it and the training command), or one trained on other data.
+        CheckpointNeeded: no checkpoint, or one trained on other data (one line with the command).
+        UserError: a checkpoint that fails verification (naming the file).
     """
     path = checkpoint_path([r.name for r in train], checkpoint_dir)
     scenes = ", ".join(sorted(r.name for r in train))
-    command = f"{TRAIN_COMMAND} --out {path.parent} (DIR and SPLIT as given to predict-eval --data/--scene)"
     if not path.is_file():
         if not train_if_missing:
-            raise UserError([f"social_lstm: no checkpoint {path} for the training scenes {scenes}",
-                             f"train it with: {command}"])
+            raise CheckpointNeeded("social_lstm", path, f"no checkpoint for the training scenes {scenes}")
         train_and_save(train, path.parent)
     net, meta = load_checkpoint(path)
     if meta.get("train_fingerprint") != data_fingerprint(train):
-        raise UserError([f"{path}: trained on different data than these training scenes ({scenes})",
-                         f"retrain it with: {command}"])
+        raise CheckpointNeeded("social_lstm", path, f"trained on different data than these training scenes ({scenes})")
     return SocialLSTMPredictor(net, mean_rollout)
