@@ -121,9 +121,13 @@ def main() -> None:
         print(f"{name}: median RTF {statistics.median(o['rtf'] for o in rounds[name]):.2f}x wall, "
               f"{statistics.median(o['rtf_cpu'] for o in rounds[name]):.2f}x CPU over {args.repeats} round(s)")
     if args.old_tree is not None:
-        ratios = [n["rtf"] / o["rtf"] for n, o in zip(rounds["new"], rounds["old"])]
-        print(f"new/old: median {statistics.median(ratios):.2f}x (per round: "
-              + ", ".join(f"{x:.2f}" for x in ratios) + ")")
+        # Both ratios: on a machine shared with other work, wall time is mostly the other work's
+        # share of the cores, and CPU time is the nearer to what one idle core would take.
+        for clock, key in (("wall", "rtf"), ("CPU", "rtf_cpu")):
+            ratios = [n[key] / o[key] for n, o in zip(rounds["new"], rounds["old"])]
+            print(f"new/old ({clock}): median {statistics.median(ratios):.2f}x (per round: "
+                  + ", ".join(f"{x:.2f}" for x in ratios) + ")")
+        print(f"load average at the end {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
 
 
 if __name__ == "__main__":

@@ -40,6 +40,16 @@ IDENTICAL_EPISODES: dict[str, dict[str, str]] = {
         "2a01a1367891a242": "69e3a9a = 7ebfb9140ff45159 (checked as above) = 2a01a1367891a242 (9b320a1's entry)",
         "72593dfbfa1ef5f4": "69e3a9a = 7ebfb9140ff45159 (checked as above) = 72593dfbfa1ef5f4 (9b320a1's entry)",
     },
+    # issue 18, the physics substeps' pymunk calls made straight into its C library (space_calls.py,
+    # the same C calls with the same arguments): all 16 cases identical against c9dd172
+    # (706f28cd69801b56); the older fingerprints through 706f28cd69801b56's entry.
+    "c9ab42ea17922bf9": {
+        "706f28cd69801b56": "space_calls (on c9dd172), checked against c9dd172 on 2026-12-21 (issue 18)",
+        "9f89d85b053888b8": "space_calls = 706f28cd69801b56 (checked as above) = 9f89d85b053888b8 (69e3a9a's entry)",
+        "7ebfb9140ff45159": "space_calls = 706f28cd69801b56 (checked as above) = 7ebfb9140ff45159 (69e3a9a's entry)",
+        "2a01a1367891a242": "space_calls = 706f28cd69801b56 (checked as above) = 2a01a1367891a242 (69e3a9a's entry)",
+        "72593dfbfa1ef5f4": "space_calls = 706f28cd69801b56 (checked as above) = 72593dfbfa1ef5f4 (69e3a9a's entry)",
+    },
 }
 
 

@@ -25,6 +25,7 @@ import pymunk.batch
 from jppd_core import config
 from jppd_core.shortest_path import shortest_path_length
 from jppd_core.sim import lidar as lidar_model
+from jppd_core.sim import space_calls
 from jppd_core.sim.geometry import (
     _point_segment_distance_xy,
     closest_approach,
@@ -148,6 +149,10 @@ class World:
         self._edges = self.static_map.all_segments()  # (S', 2, 2) walls and polygon edges
         # Scratch buffers of the batched body reads and writes (not part of a snapshot).
         self._batch_buffers = (pymunk.batch.Buffer(), pymunk.batch.Buffer())
+        # ... and their calls, prepared once (space_calls: the same C calls without pymunk's wrappers).
+        self._batch_read = space_calls.BatchCall(self._batch_buffers[0], _READ_FIELDS, write=False)
+        self._batch_write = {f: space_calls.BatchCall(self._batch_buffers[1], f, write=True)
+                             for f in (_VEL_FIELDS, _POS_VEL_FIELDS)}
         self._state_cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._ready = False
 
@@ -384,7 +389,7 @@ class World:
         angular velocity (columns ``_READ_COLS``), rows as in ``_index_bodies``; one batch call."""
         buf = self._batch_buffers[0]
         buf.clear()
-        pymunk.batch.get_space_bodies(self.space, _READ_FIELDS, buf)
+        self._batch_read(self.space)  # pymunk.batch.get_space_bodies(self.space, _READ_FIELDS, buf)
         raw = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self._batch_count, _READ_STRIDE)
         return raw[self._batch_perm]
 
@@ -398,7 +403,7 @@ class World:
         raw[self._batch_slots] = records[self._batch_rows]
         buf = self._batch_buffers[1]
         buf.set_float_buf(raw.tobytes())
-        pymunk.batch.set_space_bodies(self.space, fields, buf)
+        self._batch_write[fields](self.space)  # pymunk.batch.set_space_bodies(self.space, fields, buf)
         self._state_cache = None
 
     def _body_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -783,6 +788,7 @@ class World:
         vel0 = _VEL_COLS["VELOCITY"]
         buf = self._batch_buffers[1]
         buf.set_float_buf(raw)  # stays attached: rows changed in place are written again
+        write = self._batch_write[_VEL_FIELDS]
         pos = np.empty((self.substeps, len(template), 2)) if present else None
         v_r = np.empty((self.substeps, 2)) if present else None
         pcol = _READ_COLS["POSITION"]
@@ -794,8 +800,8 @@ class World:
                     a = float(st[0, _READ_COLS["ANGLE"]][0])
                     raw[robot_slot, vel0] = sign * forward * np.array([math.cos(a), math.sin(a)])
                     v_r[s] = raw[robot_slot, vel0]
-            pymunk.batch.set_space_bodies(self.space, _VEL_FIELDS, buf)
-            self.space.step(h)
+            write(self.space)  # pymunk.batch.set_space_bodies(self.space, _VEL_FIELDS, buf)
+            space_calls.step(self.space, h)
         if not present:
             return None, None, None, None
         if not unicycle:
@@ -833,7 +839,7 @@ class World:
                 v_r[s] = rec[0, vcol]
                 p_p[s] = rec[act + 1, pcol]
                 v_p[s] = rec[act + 1, vcol]
-            self.space.step(h)
+            space_calls.step(self.space, h)
         if not present:
             return None, None, None, None
         return p_r, v_r, p_p, v_p
@@ -944,9 +950,9 @@ class World:
     # --------------------------------------------------------------------- snapshot / restore
     # Fixed for the episode once reset: shared by a snapshot and the world it is restored into.
     _STATIC = ("scenario", "static_map", "_segments", "_edges", "limits", "specs", "scripted", "_scripted_cache",
-               "recorded", "jitter", "accel_limits", "_batch_buffers", "_timed", "_is_scripted_model",
-               "_is_recorded_model", "_orca_rows", "_sf_rows", "_goal_counts", "_goals", "_final", "_pauses",
-               "_leaves", "_new_goal", "_corridor", "_mates", "_radii1", "_padded1", "_reactive1", "_max_speeds1",
+               "recorded", "jitter", "accel_limits", "_batch_buffers", "_batch_read", "_batch_write", "_timed",
+               "_is_scripted_model", "_is_recorded_model", "_orca_rows", "_sf_rows", "_goal_counts", "_goals",
+               "_final", "_pauses", "_leaves", "_new_goal", "_corridor", "_mates", "_radii1", "_padded1", "_reactive1", "_max_speeds1",
                "_yields", "_has_goal", "_goals_flat", "_goal_row0", "_reach", "_pause_lo", "_pause_hi", "_limited",
                "_accel_cap", "_any_pause", "_any_corridor", "_any_mates", "_observer_cache",
                "_batch_slots", "_batch_rows", "_batch_count", "_batch_perm")  # (these four: _index_bodies)
