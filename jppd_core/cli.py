@@ -33,6 +33,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
     if args.planner:
         registry.info("planner", args.planner)  # unknown name: a clear error before any work
     scenario = run_scenario_file(args.scenario, args.set or (), args.planner)
+    from jppd_core.loop import world_class
+
+    world_class(scenario)  # the scenario's world engine is installed (else one line: what to install)
     out = Path(args.out) if args.out else None
     if out is None and (args.plot or args.record or args.mcap):  # the files need a home; say where
         out = Path("runs") / scenario.name

@@ -160,11 +160,26 @@ class GapCorridorLayout(Strict):
     cart_share: Share = 0.5  # share of layouts with the cart (participants.populations.2)
 
 
+FrictionBand = Annotated[tuple[Annotated[Number, Field(gt=0, le=2, allow_inf_nan=False)],
+                               Annotated[Number, Field(gt=0, le=2, allow_inf_nan=False)]], AfterValidator(_check_band)]
+
+
+class MujocoSettings(Strict):
+    """``world.mujoco``: settings of the MuJoCo engine (``world.engine: mujoco``, docs/simulator3d.md)."""
+
+    wheel_friction: FrictionBand = (0.4, 1.0)  # wheel-floor sliding friction, drawn per episode
+    lidar_height: Annotated[Number, Field(gt=0.05, lt=1.0, allow_inf_nan=False)] = 0.3  # [m] above the floor
+    timestep: Annotated[Number, Field(gt=0, le=0.01, allow_inf_nan=False)] = 0.002  # [s] largest physics step
+
+
 class World(Strict):
     """The arena: ``size`` [m] from the origin, optional boundary walls, inner walls and props.
 
     With ``layout``, a generator draws ``size``, ``walls``, ``props`` (and the robot's and the
     populations' regions) anew for each episode from its seed; the file's values are a template.
+    ``engine`` picks the physics that plays the episodes: ``pymunk`` (the 2D simulator,
+    ``jppd_core.sim``) or ``mujoco`` (``jppd_core.sim3d``, the ``[mujoco]`` extra; settings in
+    ``mujoco``).
     """
 
     size: tuple[PositiveFloat, PositiveFloat]
@@ -172,6 +187,15 @@ class World(Strict):
     walls: list[tuple[Point, Point]] = Field(default_factory=list, max_length=512)
     props: list[Prop] = Field(default_factory=list, max_length=512)
     layout: GapCorridorLayout | None = None
+    engine: Literal["pymunk", "mujoco"] = "pymunk"
+    mujoco: MujocoSettings | None = None
+
+    @model_validator(mode="after")
+    def _mujoco_settings_need_mujoco(self) -> "World":
+        if self.mujoco is not None and self.engine != "mujoco":
+            raise problem("no world.mujoco settings unless world.engine is mujoco", key="mujoco",
+                          found=self.mujoco.model_dump(mode="json"))
+        return self
 
     @model_validator(mode="after")
     def _layout_draws_the_geometry(self) -> "World":
@@ -555,6 +579,10 @@ class Scenario(Strict):
         # sensors.lidar range_min < range_max is checked in Lidar, where the error can name the key.
         if self.metrics.hard_brake_mps2 is not None and not math.isfinite(self.metrics.hard_brake_mps2):
             raise ValueError("metrics.hard_brake_mps2: a finite number")
+        if self.world.engine == "mujoco" and self.robot.kinematics != "unicycle":
+            # The MuJoCo base is differential drive (jppd_core.sim3d.base): no lateral velocity.
+            raise problem("unicycle with world.engine: mujoco (its base is differential drive)",
+                          key="robot.kinematics", found=self.robot.kinematics)
         return self
 
     @property

@@ -42,7 +42,7 @@ from jppd_core.types import Command, Observation, RobotLimits
 from jppd_core.watchdogs import PoseCheck, Watchdogs
 
 __all__ = ["STAGES", "ClosedLoop", "Stack", "StepResult", "bind_guidance", "build_stack", "component_context",
-           "robot_limits", "simulate_participants"]
+           "robot_limits", "simulate_participants", "world_class"]
 
 @dataclass
 class Stack:
@@ -160,6 +160,22 @@ def bind_guidance(planner: Planner, planner_name: str, spec: config.ComponentSpe
     return guidance
 
 
+def world_class(scenario: config.Scenario) -> type[World]:
+    """The world engine ``scenario.world.engine`` names: ``World`` (pymunk, 2D) or ``MujocoWorld``.
+
+    Raises:
+        errors.UserError: ``mujoco`` without the mujoco package (one line naming the install command).
+    """
+    if scenario.world.engine == "mujoco":
+        from jppd_core.sim3d import require_mujoco
+
+        require_mujoco()
+        from jppd_core.sim3d.world import MujocoWorld
+
+        return MujocoWorld
+    return World
+
+
 def _trace(positions: list, velocities: list, active: list) -> ParticipantTrace:
     t, n = len(positions), (positions[0].shape[0] if positions else 0)
     return ParticipantTrace(  # explicit shapes: a scenario may have no participants (n = 0)
@@ -175,7 +191,7 @@ def simulate_participants(scenario: config.Scenario, episode_seed: int, mode: st
 
     Runs the warm-up, then zero robot commands up to ``until`` [s] (default: the time limit).
     """
-    world = World(episode_scenario(scenario, episode_seed), episode_seed, mode=mode)
+    world = world_class(scenario)(episode_scenario(scenario, episode_seed), episode_seed, mode=mode)
     world.reset(robot_parked=robot_parked)
     while world.cycle < 0:
         world.step(np.zeros(2), 0.0)
@@ -294,6 +310,7 @@ class ClosedLoop:
         self.compute_twin = compute_twin
         self.keep_predictions = keep_predictions
         self.cycle = ControlCycle(scenario, stack, self.faults, self.watchdogs)
+        self.world_class = world_class(scenario)  # the engine, checked before any episode
         self.world: World | None = None  # the episode's world (read by privileged experts while it runs)
         self.episode_seed: int | None = None
         self.done = True
@@ -308,7 +325,7 @@ class ClosedLoop:
         sc = self.scenario
         self.cycle = ControlCycle(sc, self.stack, self.faults, self.watchdogs)
         self.cycle.reset(episode_seed)
-        world = World(episode_scenario(sc, episode_seed), episode_seed, mode="robot")  # world.layout drawn
+        world = self.world_class(episode_scenario(sc, episode_seed), episode_seed, mode="robot")  # world.layout drawn
         world.reset()
         self.world, self.episode_seed = world, int(episode_seed)
         while world.cycle < 0:  # robot-free warm-up

@@ -44,14 +44,26 @@ def atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+def engine_identity(scenario: config.Scenario) -> dict[str, str]:
+    """What played ``scenario``'s episodes: ``simulator`` (the code's fingerprint) and, for an
+    engine other than the 2D default, ``engine``; so 2D and MuJoCo results are never mixed
+    (a 2D record stays as it was: no ``engine`` key means ``pymunk``)."""
+    if scenario.world.engine == "pymunk":
+        return {"simulator": simulator_fingerprint()}
+    from jppd_core.sim3d import engine_fingerprint
+
+    return {"simulator": engine_fingerprint(), "engine": scenario.world.engine}
+
+
 def episode_record(history: EpisodeHistory, scenario: config.Scenario, seed: int, episode: int) -> dict[str, Any]:
     """The deterministic per-episode JSON object (metric names as in EVALUATION.md).
 
-    ``simulator`` is ``simulator_fingerprint()``: the code of the simulator that played it.
+    ``simulator`` is ``simulator_fingerprint()``: the code of the simulator that played it
+    (``engine_identity``: a MuJoCo episode's names that engine and adds ``engine``).
     """
     record = {"scenario": scenario.name, "family": scenario.family, "planner": history.planner,
               "seed": seed, "episode": episode, "episode_seed": history.episode_seed,
-              "simulator": simulator_fingerprint()}
+              **engine_identity(scenario)}
     record.update(episode_metrics(history, scenario.metrics))
     if scenario.world.layout is not None:  # the geometry this episode seed drew (jppd_core.layouts)
         played = episode_scenario(scenario, history.episode_seed)
@@ -286,7 +298,7 @@ def run_scenario(scenario: config.Scenario, registry: Any, episodes: int, seed: 
     planner_spec = {"type": stack.planner_name, "params": dict(scenario.stack.planner.params) if same else {}}
     identity = json.loads(json.dumps(  # as it reads back from run.json
         {"scenario": scenario.name, "scenario_fingerprint": scenario_fingerprint(scenario),
-         "planner": planner_spec, "seed": seed, "simulator": simulator_fingerprint()}, sort_keys=True))
+         "planner": planner_spec, "seed": seed, **engine_identity(scenario)}, sort_keys=True))
     # SAFETY.md rule 8: the record names every third-party plugin provider loaded
     record_plugins = getattr(registry, "plugin_record", None)
     logged = {"plugins": record_plugins()} if record_plugins is not None else {}

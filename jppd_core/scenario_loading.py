@@ -760,7 +760,8 @@ def _translate(err: dict[str, Any], data: Any, lines: _Lines,
     loc = list(err.get("loc", ()))
     ctx = err.get("ctx") or {}
     if err["type"] == "jppd_problem" and ctx.get("key"):
-        loc.append(ctx["key"])
+        key = ctx["key"]  # a cross-section check (Scenario level) names a dotted path
+        loc.extend(key.split(".") if isinstance(key, str) else [key])
     if err["type"] in ("union_tag_invalid", "union_tag_not_found"):
         loc.append(str(ctx.get("discriminator", "shape")).strip("'"))
     path, parent, leaf = _walk(loc)

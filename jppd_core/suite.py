@@ -154,9 +154,14 @@ def scenario_fingerprint(scenario: Scenario) -> str:
     """A stable short hash of a resolved scenario (its JSON dump).
 
     ``world.layout`` enters only when set (so the hashes of scenarios without one are those from
-    before the key), together with the generator's code (``layouts.LAYOUT_CODE``).
+    before the key), together with the generator's code (``layouts.LAYOUT_CODE``); so do
+    ``world.engine`` (only when not ``pymunk``) and ``world.mujoco``.
     """
     data = scenario.model_dump(mode="json")
+    if data["world"].get("engine") == "pymunk":  # likewise the engine: 2D scenarios hash as before
+        data["world"].pop("engine")
+    if data["world"].get("mujoco") is None:
+        data["world"].pop("mujoco", None)
     if data["world"].get("layout") is None:
         data["world"].pop("layout", None)
     else:

@@ -18,7 +18,7 @@ import pytest
 # module -> the extra of pyproject.toml that installs it
 EXTRA_OF = {"torch": "joint", "casadi": "mpc", "osqp": "cbf", "filterpy": "kalman", "ray": "ray",
             "cyclonedds": "ros2", "mcap": "mcap", "mcap_ros2": "mcap", "rosbags": "mcap",
-            "cvxpy": "test", "clarabel": "test"}
+            "cvxpy": "test", "clarabel": "test", "mujoco": "mujoco"}
 
 
 def missing(module: str) -> bool:
