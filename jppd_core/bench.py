@@ -1,13 +1,17 @@
 """Paired benchmark over a suite: ``jppd bench SUITE.yaml --methods a,b,...``.
 
-Every method runs the identical episode schedule: family f, suite seed s, episode e has episode
+A method is a planner name, ``planner+filter``, or a variant (``suite.VariantSpec``: a named planner
+with parameters, optional filter and tracker; from the suite's ``methods`` or ``--variant
+NAME=JSON``). Every method runs the identical episode schedule: family f, suite seed s, episode e has episode
 seed ``200 s + e`` and hence the same participants, starts, goals, behaviours and noise for every
 method. Each episode's counterfactual twin is computed once, cached under ``OUT/twins/`` and
 shared by all methods.
 
 Files in ``OUT``:
 
-- ``episodes.jsonl``: one deterministic record per (method, family, seed, episode). Each finished
+- ``episodes.jsonl``: one deterministic record per (method, family, seed, episode); a variant's
+  records carry its spec (``variant``), and a resumed run whose spec for that name differs is
+  refused (``check_variants``). Each finished
   episode is appended (flush + fsync) as it arrives; on restart the keys already present are
   skipped; at the end the file is rewritten sorted, so two runs give byte-identical files.
 - ``timings.jsonl``: wall-clock time and per-stage latency of each episode (never mixed into
@@ -47,7 +51,7 @@ from jppd_core.bench_exec import EpisodeKey, FamilyRef, episode_job, make_execut
 from jppd_core.errors import ConfigError, UserError
 from jppd_core.sim import simulator_fingerprint
 from jppd_core.streams import episode_seed as derive_seed
-from jppd_core.suite import PROTOCOLS, Suite
+from jppd_core.suite import EVALUATION_SEEDS_END, PROTOCOLS, Suite, VariantSpec
 
 KEY_FIELDS = ("method", "family", "seed", "episode")
 
@@ -161,6 +165,7 @@ class BenchPlan:
     reference: str
     out: Path
     protocol: str = "suite"
+    variants: dict[str, VariantSpec] = field(default_factory=dict)  # the methods that are variants
 
     def families(self) -> list[FamilyRef]:
         return [FamilyRef(f.label, f.scenario_path, f.overrides, f.fingerprint) for f in self.suite.families]
@@ -239,6 +244,31 @@ def check_manifest(plan: BenchPlan, session: dict[str, Any] | None = None) -> No
     _atomic_write(path, json.dumps(new, indent=2, sort_keys=True) + "\n")
 
 
+def _spec_text(spec: dict[str, Any] | None) -> str:
+    return "a plain method (no variant spec)" if spec is None else json.dumps(spec, sort_keys=True)
+
+
+def check_variants(plan: BenchPlan, records: Iterable[dict[str, Any]]) -> None:
+    """Refuse records of a method that ran with another spec than the plan gives it now.
+
+    A variant's records carry its spec (``variant``), a plain method's none; a name whose records
+    disagree with the plan would pair episodes of two different methods under one name.
+
+    Raises:
+        ConfigError: one line per such method.
+    """
+    want = {m: (plan.variants[m].spec_record() if m in plan.variants else None) for m in plan.methods}
+    found: dict[str, dict[str, Any] | None] = {}
+    for r in records:
+        m = r.get("method")
+        if m in want and m not in found and r.get("variant") != want[m]:
+            found[m] = r.get("variant")
+    if found:
+        raise ConfigError([f"{plan.out / 'episodes.jsonl'}: method {m!r} was run as {_spec_text(spec)}; now it is "
+                           f"{_spec_text(want[m])}; expected the same spec when resuming (give the changed "
+                           f"variant a new name, or use a fresh --out directory)" for m, spec in found.items()])
+
+
 @dataclass
 class Progress:
     """Done/total with an estimated time left, printed to ``stream``.
@@ -314,9 +344,12 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = _S
         from jppd_core.registry import Registry
 
         plugins = Registry.load().plugin_record()
+    check_variants(plan, read_jsonl(plan.out / "episodes.jsonl"))  # before anything is written
     check_manifest(plan, {"started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                           "code": code_fingerprint(), "simulator": simulator_fingerprint(),
                           "methods": list(plan.methods),
+                          **({"variants": {m: v.spec_record() for m, v in plan.variants.items()}}
+                             if plan.variants else {}),
                           "seeds": list(plan.seeds), "episodes": plan.episodes,
                           "executor": getattr(executor, "name", "?"),
                           "workers": int(getattr(executor, "capacity", 1)), "plugins": plugins})
@@ -389,7 +422,9 @@ def run_plan(plan: BenchPlan, executor: Any, progress_stream: TextIO | None = _S
                     break
                 if ready:  # finish started episodes before starting new twins
                     _, _, key, fam, es, twin = heapq.heappop(ready)
-                    inflight[executor.submit(episode_job, key, fam, es, twin)] = ("ep", key, fam, es)
+                    variant = plan.variants.get(key.method)
+                    job = (key, fam, es, twin) if variant is None else (key, fam, es, twin, variant)
+                    inflight[executor.submit(episode_job, *job)] = ("ep", key, fam, es)
                     continue
                 if not groups:
                     break
@@ -452,11 +487,17 @@ def read_jsonl(path: Path) -> list[dict[str, Any]]:
 
 
 def resolve_plan(suite: Suite, methods: list[str], seeds: tuple[int, ...] | None, episodes: int | None,
-                 reference: str | None, out: Path, protocol: str = "suite") -> BenchPlan:
+                 reference: str | None, out: Path, protocol: str = "suite",
+                 variants: dict[str, VariantSpec] | None = None, tuning: bool = False) -> BenchPlan:
     """Combine the suite's defaults, ``--protocol`` and explicit ``--seeds/--episodes``.
 
+    Args:
+        variants: the methods that are variants (``suite.resolve_methods``).
+        tuning: a tuning run (``--tuning``, or the suite's ``tuning: true``): every episode seed
+            must lie in the tuning range (>= 1000, EVALUATION.md), never an evaluation seed.
     Raises:
-        UserError: a reference that is not among the methods, or more than 200 episodes.
+        UserError: a reference that is not among the methods, more than 200 episodes, or a
+            tuning run with a seed that reaches evaluation episode seeds.
     """
     if protocol == "suite":
         p_seeds, p_eps = tuple(suite.spec.seeds), suite.spec.episodes
@@ -470,26 +511,80 @@ def resolve_plan(suite: Suite, methods: list[str], seeds: tuple[int, ...] | None
     if episodes > stride:
         raise UserError([f"--episodes: found {episodes}; expected at most {stride} (the episode stride: "
                          f"more would reuse the next seed's episode seeds)"])
+    if tuning or suite.spec.tuning:
+        check_tuning_seeds(suite, tuple(seeds))
     ref = reference or suite.spec.reference
     if ref is None or ref not in methods:
         if reference is not None:
             raise UserError([f"--reference: found {reference!r}; expected one of the methods "
                              f"({', '.join(methods)})"])
         ref = methods[0]
-    return BenchPlan(suite, methods, tuple(seeds), int(episodes), ref, out, protocol)
+    return BenchPlan(suite, methods, tuple(seeds), int(episodes), ref, out, protocol, dict(variants or {}))
 
 
-def check_methods(methods: Iterable[str]) -> Any:
-    """Fail before any work when a planner or filter name is not registered; the registry."""
+def check_tuning_seeds(suite: Suite, seeds: tuple[int, ...]) -> None:
+    """Refuse suite seeds whose episode seeds (``stride * s + e``) reach below 1000 in any family.
+
+    Raises:
+        UserError: one line naming the seeds and the smallest allowed one.
+    """
+    stride = min(f.scenario.seeds.episode_stride for f in suite.families)
+    low = [s for s in seeds if derive_seed(s, 0, stride) < EVALUATION_SEEDS_END]
+    if low:
+        first = -(-EVALUATION_SEEDS_END // stride)
+        raise UserError([f"--seeds: found suite seed(s) {', '.join(map(str, low))}, which give evaluation episode "
+                         f"seeds (0-{EVALUATION_SEEDS_END - 1}, EVALUATION.md); expected suite seeds of {first} or "
+                         f"more in a tuning run (--tuning, or the suite's tuning: true)"])
+
+
+def check_methods(methods: Iterable[str], variants: dict[str, VariantSpec] | None = None,
+                  suite: Suite | None = None, where: dict[str, str] | None = None) -> Any:
+    """Fail before any work when a planner or filter name is not registered, or a variant's
+    parameters are refused; the registry.
+
+    A variant's components are checked through the registry (one line per bad key, named
+    ``WHERE: planner.params.KEY``), then its stack is built once on the suite's first family, so a
+    variant that cannot run fails here rather than in its first episode.
+
+    Args:
+        where: per variant, how the message names it (default ``--variant NAME``).
+    """
+    from jppd_core.errors import JppdError
     from jppd_core.registry import Registry
     from jppd_core.suite import split_method
 
     registry = Registry.load()
+    variants = variants or {}
     for m in methods:
+        if m in variants:
+            continue
         planner, filt = split_method(m)
         registry.info("planner", planner)
         if filt is not None:
             registry.info("safety_filter", filt)
+    problems: list[str] = []
+    for m, v in variants.items():
+        at = (where or {}).get(m, f"--variant {m}")
+        bad = False
+        for kind, key in (("planner", "planner"), ("safety_filter", "filter"), ("tracker", "tracker")):
+            name = getattr(v, key)
+            if name is None:
+                continue
+            params = v.params if key == "planner" else getattr(v, f"{key}_params")
+            try:
+                registry.validate_params(kind, name, params, key_path=f"{at}: {key}")
+            except JppdError as exc:  # keep the problem lines, not the list of registered names
+                problems += [line for line in exc.lines if line.startswith(at)] or exc.lines[:1]
+                bad = True
+        if not bad and suite is not None:
+            from jppd_core.loop import build_stack
+
+            try:
+                build_stack(suite.families[0].scenario, registry, overrides=v.overrides())
+            except JppdError as exc:
+                problems += [f"{at}: {line}" for line in exc.lines[:1]]
+    if problems:
+        raise UserError(problems)
     return registry
 
 
@@ -511,31 +606,38 @@ def main_bench(args: Any) -> int:
     from jppd_core import bench_report
     from jppd_core.outputs import OutputLock, ensure_writable_dir
     from jppd_core.streams import describe_episode_seeds
-    from jppd_core.suite import load_suite, parse_methods, parse_seeds
+    from jppd_core.suite import load_suite, parse_seeds, resolve_methods
 
     if args.executor == "ray" and not args.ray_address and not args.summarize_only:
         _reexec_isolated(args)
     suite = load_suite(args.suite)
-    methods = parse_methods(args.methods, suite)
+    methods, variants = resolve_methods(args.methods, getattr(args, "variant", None) or [], suite)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else None
     if args.episodes is not None and args.episodes < 1:
         raise UserError(["--episodes: expected a positive integer"])
     out = Path(args.out) if args.out else Path("runs") / suite.name
-    plan = resolve_plan(suite, methods, seeds, args.episodes, args.reference, out, args.protocol)
+    tuning = bool(getattr(args, "tuning", False)) or suite.spec.tuning
+    plan = resolve_plan(suite, methods, seeds, args.episodes, args.reference, out, args.protocol,
+                        variants, tuning=tuning)
     if plan.reference != (args.reference or suite.spec.reference):
         print(f"note: reference method {plan.reference} (the suite's is not among --methods)", file=sys.stderr)
-    if any(s >= 5 for s in plan.seeds):
+    if any(s >= 5 for s in plan.seeds) and not tuning:
         print(f"note: seeds {[s for s in plan.seeds if s >= 5]} give episode seeds >= 1000 (the tuning "
               f"range, EVALUATION.md)", file=sys.stderr)
     if args.summarize_only and not (out / "episodes.jsonl").is_file():
         raise UserError(f"--summarize-only: found no {out / 'episodes.jsonl'}; expected the --out folder of an "
                         f"earlier jppd bench run of this suite")
+    if args.summarize_only:
+        check_variants(plan, read_jsonl(out / "episodes.jsonl"))
     if not args.summarize_only:
         strides = {f.scenario.seeds.episode_stride for f in suite.families}
         print(f"seeds: {describe_episode_seeds(plan.seeds, plan.episodes, strides)}", file=sys.stderr, flush=True)
         from jppd_core.cli import note_third_party
 
-        registry = check_methods(methods)
+        cli_names = {item.partition("=")[0].strip() for item in getattr(args, "variant", None) or []}
+        where = {m: (f"--variant {m.partition('+')[0]}" if m.partition("+")[0] in cli_names
+                     else f"{suite.path}: methods.{m.partition('+')[0]}") for m in variants}
+        registry = check_methods(methods, variants, suite, where)
         note_third_party(registry)
         ensure_writable_dir(out, "--out" if args.out else "the default output folder")  # before any episode
         lock = OutputLock(out, "jppd " + " ".join(getattr(args, "argv", None) or ["bench", str(args.suite)]))

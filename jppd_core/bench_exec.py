@@ -1,7 +1,8 @@
 """Benchmark jobs and the executors that run them (serial, process pool, Ray).
 
 A job is a plain picklable description: either the counterfactual twin of one episode
-(``twin_job``) or one method on one episode with that twin (``episode_job``). Workers load the
+(``twin_job``) or one method on one episode with that twin (``episode_job``; a variant travels as
+its ``suite.VariantSpec``). Workers load the
 scenario and build the stack themselves (cached per process), pin torch/BLAS threads to 1 and
 return plain dicts, so the same job gives the same record on any executor and worker count.
 """
@@ -9,6 +10,7 @@ return plain dicts, so the same job gives the same record on any executor and wo
 from __future__ import annotations
 
 import concurrent.futures as cf
+import json
 import multiprocessing
 import os
 import sys
@@ -81,7 +83,7 @@ class _WorkerCache:
     def __init__(self) -> None:
         self.registry: Any = None
         self.scenarios: dict[tuple[str, tuple[str, ...]], Any] = {}
-        self.stacks: dict[tuple[str, str], Any] = {}
+        self.stacks: dict[tuple[str, str, str], Any] = {}
 
     def scenario(self, fam: FamilyRef) -> Any:
         from jppd_core.errors import ConfigError
@@ -98,20 +100,26 @@ class _WorkerCache:
             self.scenarios[key] = sc
         return self.scenarios[key]
 
-    def stack(self, fam: FamilyRef, method: str) -> Any:
+    def stack(self, fam: FamilyRef, method: str, variant: Any = None) -> Any:
+        """The stack of ``method`` (a ``planner[+filter]`` name, or the ``suite.VariantSpec``
+        ``variant``) on the family's scenario."""
         from jppd_core import config
         from jppd_core.loop import build_stack
         from jppd_core.registry import Registry
         from jppd_core.suite import split_method
 
-        key = (fam.label, method)
+        # the spec is part of the key: one worker may serve two sessions with a changed variant
+        key = (fam.label, method, "" if variant is None else json.dumps(variant.spec_record(), sort_keys=True))
         if key not in self.stacks:
             if self.registry is None:
                 self.registry = Registry.load()
-            planner, filt = split_method(method)
-            overrides = {"planner": config.ComponentSpec(type=planner)}
-            if filt is not None:
-                overrides["safety_filter"] = config.ComponentSpec(type=filt)
+            if variant is not None:
+                overrides = variant.overrides()
+            else:
+                planner, filt = split_method(method)
+                overrides = {"planner": config.ComponentSpec(type=planner)}
+                if filt is not None:
+                    overrides["safety_filter"] = config.ComponentSpec(type=filt)
             self.stacks[key] = build_stack(self.scenario(fam), self.registry, overrides=overrides)
             pin_threads()  # a plugin may have imported torch while building
         return self.stacks[key]
@@ -159,12 +167,16 @@ def histogram_quantile(hist: dict[str, int], q: float) -> float | None:
 
 
 def episode_job(key: EpisodeKey, fam: FamilyRef, episode_seed: int,
-                twin: dict[str, np.ndarray]) -> tuple[dict[str, Any], dict[str, Any]]:
+                twin: dict[str, np.ndarray], variant: Any = None) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run one method on one episode with the shared twin.
 
+    Args:
+        variant: the method's ``suite.VariantSpec`` when it is a variant (None: a plain
+            ``planner[+filter]`` name).
     Returns:
         (record, timing): the deterministic episode record (``runner.episode_record`` plus the
-        method, suite family and scenario fingerprint) and its wall-clock timings.
+        method, suite family and scenario fingerprint; a variant's also its spec as ``variant``)
+        and its wall-clock timings.
     """
     from jppd_core.loop import ClosedLoop
     from jppd_core.metrics import latency_summary
@@ -172,7 +184,7 @@ def episode_job(key: EpisodeKey, fam: FamilyRef, episode_seed: int,
 
     cache = _cache()
     scenario = cache.scenario(fam)
-    stack = cache.stack(fam, key.method)
+    stack = cache.stack(fam, key.method, variant)
     trace = ParticipantTrace(positions=twin["positions"], velocities=twin["velocities"], active=twin["active"])
     started = time.perf_counter()
     history = ClosedLoop(scenario, stack).run(episode_seed, twin=trace)
@@ -180,6 +192,8 @@ def episode_job(key: EpisodeKey, fam: FamilyRef, episode_seed: int,
     record = episode_record(history, scenario, key.seed, key.episode)
     record.update({"method": key.method, "family": fam.label, "scenario_family": scenario.family,
                    "fingerprint": fam.fingerprint})
+    if variant is not None:  # plain methods' records stay as they were
+        record["variant"] = variant.spec_record()
     timing = {"method": key.method, "family": fam.label, "seed": key.seed, "episode": key.episode,
               "episode_seed": episode_seed, "wall_s": wall, "steps": int(len(history.times)),
               "stages": latency_summary(history),

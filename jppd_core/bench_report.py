@@ -126,7 +126,11 @@ def build_summary(plan: Any, records: list[dict], n_boot: int = 2000) -> dict[st
     complete = {lab: {m: sum(1 for r in records if r["method"] == m and r["family"] == lab) for m in plan.methods}
                 for lab in labels}
     planned = len(plan.seeds) * plan.episodes
+    # the variants' specs as their records carry them (so a summary rebuilt from committed records,
+    # which know no specs of their own, says the same); absent when no method is a variant
+    variants = {r["method"]: r["variant"] for r in records if "variant" in r and r["method"] in plan.methods}
     return _clean({
+        **({"variants": {m: variants[m] for m in plan.methods if m in variants}} if variants else {}),
         "suite": plan.suite.name, "suite_file": plan.suite.path, "protocol": plan.protocol,
         "seeds": list(plan.seeds), "episodes_per_seed": plan.episodes, "planned_per_family": planned,
         "methods": plan.methods, "reference": plan.reference, "n_boot": n_boot,
@@ -197,6 +201,18 @@ def _p(p: Any) -> str:
     return "n/a" if p is None else (f"{p:.3f}" if p >= 0.001 else "<0.001")
 
 
+def variant_text(spec: dict[str, Any]) -> str:
+    """A variant's spec in words: ``planner `jppd` with {"steps": 5}, filter `cbf_qp```."""
+    def part(kind: str, name: str, params: dict | None) -> str:
+        return f"{kind} `{name}`" + (f" with `{json.dumps(params, sort_keys=True)}`" if params else "")
+
+    parts = [part("planner", spec["planner"], spec.get("params"))]
+    for kind in ("filter", "tracker"):
+        if spec.get(kind):
+            parts.append(part(kind, spec[kind], spec.get(f"{kind}_params")))
+    return ", ".join(parts)
+
+
 def format_markdown(summary: dict[str, Any], timings: dict[str, Any] | None = None,
                     families: list[str] | None = None, title: str | None = None, level: int = 1) -> str:
     """``summary.md``: per family a results table and a paired table; then latency (wall-clock).
@@ -213,6 +229,8 @@ def format_markdown(summary: dict[str, Any], timings: dict[str, Any] | None = No
     planned = summary["planned_per_family"]
     lines.append(f"Protocol: seeds {summary['seeds']} x {summary['episodes_per_seed']} episodes per family "
                  f"({planned} per family per method); reference method `{summary['reference']}`.")
+    for m, v in (summary.get("variants") or {}).items():
+        lines.append(f"Variant `{m}`: {variant_text(v)}.")
     if not summary["complete"]:
         done = sorted({v for d in summary["completed"].values() for v in d.values()})
         lines.append(f"**Incomplete run**: finished episodes per family and method range over {done} of "

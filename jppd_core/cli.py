@@ -184,8 +184,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     bench = sub.add_parser("bench", help="paired benchmark of methods over a suite; resumable")
     bench.add_argument("suite", help="suite YAML file (scenarios/suites/*.yaml)")
-    bench.add_argument("--methods", help="comma-separated planner[+filter] names, e.g. straight,orca,orca+cbf_qp "
-                       "(default: the suite's list)")
+    bench.add_argument("--methods", help="comma-separated planner[+filter] names, e.g. straight,orca,orca+cbf_qp, "
+                       "or declared variants (default: the suite's list)")
+    bench.add_argument("--variant", action="append", metavar="NAME=JSON",
+                       help="a variant: NAME='{\"planner\": \"jppd\", \"params\": {...}, \"filter\": \"cbf_qp\"}' "
+                       "(keys planner, params, filter, filter_params, tracker, tracker_params); run after "
+                       "--methods unless listed there (repeatable)")
+    bench.add_argument("--tuning", action="store_true",
+                       help="a tuning run: refuse suite seeds that reach evaluation episode seeds (0-999)")
     bench.add_argument("--reference", help="reference method of the paired comparisons (default: the suite's)")
     bench.add_argument("--seeds", help="suite seeds: a count (5 = 0-4), a list (0,2; one seed: 4,) or a range (0-4)")
     bench.add_argument("--episodes", type=int, help="episodes per family and seed")
