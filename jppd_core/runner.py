@@ -25,6 +25,7 @@ from typing import Any, Callable, TextIO
 
 from jppd_core import config
 from jppd_core.errors import ConfigError
+from jppd_core.failure_context import failure_context
 from jppd_core.history import EpisodeHistory
 from jppd_core.layouts import episode_scenario, layout_digest
 from jppd_core.loop import ClosedLoop, Stack, build_stack
@@ -65,8 +66,10 @@ def episode_record(history: EpisodeHistory, scenario: config.Scenario, seed: int
               "seed": seed, "episode": episode, "episode_seed": history.episode_seed,
               **engine_identity(scenario)}
     record.update(episode_metrics(history, scenario.metrics))
+    played = episode_scenario(scenario, history.episode_seed) if scenario.world.layout is not None else scenario
+    if history.outcome != "success":  # how it failed (benchmarks/failure_cases.py); successes unchanged
+        record["failure_context"] = failure_context(history, played.world.props)
     if scenario.world.layout is not None:  # the geometry this episode seed drew (jppd_core.layouts)
-        played = episode_scenario(scenario, history.episode_seed)
         record["layout"] = {"generator": scenario.world.layout.generator, "digest": layout_digest(played),
                             "size": list(played.world.size), "props": len(played.world.props),
                             "walls": len(played.world.walls)}
