@@ -18,6 +18,20 @@ NEEDS = {("planner", "orca"): "jppd_core.sim.orca"}
 CORE_PLUGINS = {"builtin", "reactive"}
 
 
+def _params(kind: str, name: str, tmp_path_factory: pytest.TempPathFactory) -> dict | None:
+    """Params other than the defaults: ``sarl`` until its trained checkpoint (``sarl.pt``) is
+    shipped runs on a small untrained one made here (its default checkpoint is refused when missing)."""
+    if (kind, name) == ("planner", "sarl"):
+        from jppd_sarl.checkpoint import PACKAGE_DIR
+        from jppd_sarl.params import DEFAULT_CHECKPOINT
+
+        if not (PACKAGE_DIR / "checkpoints" / DEFAULT_CHECKPOINT).is_file():
+            from jppd_sarl.testing import tiny_checkpoint  # torch: a missing extra skips below
+
+            return {"checkpoint": str(tiny_checkpoint(tmp_path_factory.getbasetemp() / "sarl_tiny.pt"))}
+    return None
+
+
 def test_builtin_plugin_loaded() -> None:
     assert "builtin" in REGISTRY.loaded, REGISTRY.failed
     assert "builtin" not in REGISTRY.failed
@@ -25,12 +39,13 @@ def test_builtin_plugin_loaded() -> None:
 
 @pytest.mark.parametrize("kinematics", ["holonomic", "unicycle"])
 @pytest.mark.parametrize(("kind", "name"), CASES, ids=[f"{k}:{n}" for k, n in CASES])
-def test_component_conforms(kind: str, name: str, kinematics: str) -> None:
+def test_component_conforms(kind: str, name: str, kinematics: str, tmp_path_factory: pytest.TempPathFactory) -> None:
     module = NEEDS.get((kind, name))
     if module is not None and importlib.util.find_spec(module) is None:
         pytest.skip(f"{module} does not exist yet")
     try:
-        check_component(kind, REGISTRY.info(kind, name), make_context(kinematics))
+        check_component(kind, REGISTRY.info(kind, name), make_context(kinematics),
+                        params=_params(kind, name, tmp_path_factory))
     except ImportError as exc:  # the component's extra is not installed (a core-only environment)
         provider = REGISTRY.providers(kind)[name]
         why = REGISTRY.extra_needed(provider, exc)

@@ -69,6 +69,8 @@ SHIPPED_SHA256: dict[str, str] = {
         "72f9760e176580f0dabb465d35dbff81f4a6dae84cc7b1f724a955817215f6e5",
     "jppd_joint/checkpoints/jppd_uni.pt":
         "7643b9f081c016658cea1080851b958dcb596c8bf0b00e61cce1f7260a4aa151",
+    "jppd_sarl/checkpoints/sarl_pilot.pt":  # a pilot (docs/sarl.md), not the evaluated SARL
+        "dbf78938e5cde086dc58782c72f76dd0892351b843a9df697b5633c107ea92e7",
 }
 
 

@@ -1,0 +1,96 @@
+"""SARL checkpoints: ``torch.save`` of plain containers, verified before they are unpickled.
+
+Format ``{"format": "sarl-checkpoint/1", "config": SarlConfig dict, "state_dict": {name: tensor},
+"meta": dict}`` (``meta``: the training config, the command, episode counts, figures). Integrity as
+every shipped checkpoint of this repository (``jppd_joint.checkpoint.verify_checkpoint``): the
+shipped table in code (``jppd_joint/checkpoint_manifest.py``), else ``checkpoint_sha256``, else the
+``<file>.sha256`` sidecar, else refused unless trusted. Loading uses ``weights_only=True`` and
+checks the config, every tensor's shape and finiteness.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import torch
+from pydantic import ValidationError
+
+from jppd_core.checkpoints import find_checkpoint
+from jppd_core.errors import UserError
+from jppd_joint.checkpoint import sha256_of, verify_checkpoint
+from jppd_sarl.network import SarlValueNetwork
+from jppd_sarl.sarl_config import SarlConfig
+
+FORMAT = "sarl-checkpoint/1"
+PACKAGE_DIR = Path(__file__).resolve().parent
+TRAIN_COMMAND = "jppd sarl-train configs/train_sarl.yaml"
+
+
+def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Path:
+    """A path, or a bare file name in ``JPPD_CHECKPOINT_DIR``'s / the clone's ``jppd_sarl/checkpoints``.
+
+    Raises:
+        UserError: one line naming every folder searched and the training command.
+    """
+    hint = f"train one with `{TRAIN_COMMAND}` (docs/sarl.md; a shipped pilot: checkpoint=sarl_pilot.pt)"
+    return find_checkpoint(name, "jppd_sarl", PACKAGE_DIR, key, hint=hint)
+
+
+def save_checkpoint(path: str | Path, net: SarlValueNetwork, config: SarlConfig,
+                    meta: dict[str, Any] | None = None) -> str:
+    """Write ``path`` atomically and its ``<path>.sha256``; returns the sha256."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    payload = {"format": FORMAT, "config": config.model_dump(mode="json"), "meta": dict(meta or {}),
+               "state_dict": {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}}
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    torch.save(payload, tmp)
+    os.replace(tmp, path)
+    digest = sha256_of(path)
+    path.with_suffix(path.suffix + ".sha256").write_text(f"{digest}  {path.name}\n")
+    return digest
+
+
+def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
+                    trust: bool = False) -> tuple[SarlValueNetwork, SarlConfig, dict[str, Any]]:
+    """Verify and load; returns (network in eval mode, its config, meta).
+
+    Raises:
+        UserError: one line per problem, each naming the file (at most five, then a count).
+    """
+    path = Path(path)
+    verify_checkpoint(path, expect_sha256, trust)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # weights_only refuses anything but tensors and plain containers
+        raise UserError([f"{path}: refused, not a weights-only checkpoint ({type(exc).__name__}); expected "
+                         f"tensors and plain containers only"]) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise UserError([f"{path}: format: expected {FORMAT!r} (a `jppd sarl-train` checkpoint)"])
+    try:
+        config = SarlConfig.model_validate(payload.get("config"))
+    except ValidationError as exc:
+        raise UserError([f"{path}: config.{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()][:5]) from None
+    net = SarlValueNetwork(config.network)
+    expected = net.state_dict()
+    state = payload.get("state_dict")
+    if not isinstance(state, dict):
+        raise UserError([f"{path}: state_dict: expected a mapping of tensors"])
+    problems = []
+    for name, ref in expected.items():
+        got = state.get(name)
+        if not isinstance(got, torch.Tensor):
+            problems.append(f"{path}: state_dict.{name}: missing")
+        elif got.shape != ref.shape:
+            problems.append(f"{path}: state_dict.{name}: shape {tuple(got.shape)}; expected {tuple(ref.shape)}")
+        elif not bool(torch.isfinite(got).all()):
+            problems.append(f"{path}: state_dict.{name}: non-finite values")
+    problems += [f"{path}: state_dict.{name}: unexpected" for name in state if name not in expected]
+    if problems:
+        more = len(problems) - 5
+        raise UserError(problems[:5] + ([f"and {more} more"] if more > 0 else []))
+    net.load_state_dict(state)
+    net.eval()
+    return net, config, dict(payload.get("meta") or {})
