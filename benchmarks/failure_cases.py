@@ -164,7 +164,8 @@ def markdown(rows: list[dict[str, Any]]) -> str:
            "|---|---|---:|---:|---|---|"]
     for r in rows:
         by = ", ".join(f"{k} {v}" for k, v in r["causes"].items()) or "-"
-        zero = f" (95 % upper bound {100 * 3 / r['episodes']:.0f} %)" if r["failures"] == 0 else ""
+        # zero failures: the 95 % upper bound 3/N (EVALUATION.md), capped at 100 % for tiny N
+        zero = f" (95 % upper bound {min(100.0, 300 / r['episodes']):.0f} %)" if r["failures"] == 0 else ""
         out.append(f"| {r['mode']} | {r['method']} | {r['episodes']} | {r['failures']} ({r['collisions']} / "
                    f"{r['timeouts']}){zero} | {by} | {r['dominant'] or '-'} |")
     return "\n".join(out)

@@ -135,7 +135,7 @@ def test_classifier_timeouts_and_table(tmp_path: Path, capsys: pytest.CaptureFix
     assert fc.main([str(path)]) == 0
     out = capsys.readouterr().out
     assert "| dense_crowd | jppd | 4 | 3 (1 / 2) | reversal 1, deadlock 1, timeout_moving 1 | reversal |" in out
-    assert "| dense_crowd | orca | 1 | 0 (0 / 0) (95 % upper bound 300 %) | - | - |" in out
+    assert "| dense_crowd | orca | 1 | 0 (0 / 0) (95 % upper bound 100 %) | - | - |" in out
 
 
 def test_classifier_bad_input_exits_2_one_line_each(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
