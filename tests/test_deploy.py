@@ -168,3 +168,174 @@ def test_unlisted_plugin_refused(tmp_path, capsys):
     assert cli.main(["deploy", str(p)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "stack.tracker.type: 'kalman'" in err[0] and "stack.planner.type: 'jppd'" in err[1]
+
+
+class _Recording:
+    """A transport that keeps, as ROS 2 messages, every input the robot side sent and every message
+    the runtime published (``ros2types``, as ``dds.DeployNode`` puts them on the wire)."""
+
+    def __init__(self, inner, map_frame: str):
+        from jppd_core.deploy import ros2types as R
+
+        self.inner, self.map_frame, self.R = inner, map_frame, R
+        self.lockstep = inner.lockstep
+        self.sent: dict[str, list] = {}
+
+    def _keep(self, role, msg):
+        self.sent.setdefault(role, []).append(msg)
+
+    def receive(self, timeout_s):
+        f = self.inner.receive(timeout_s)
+        if f is not None:
+            R = self.R
+            for role, m, conv in (("scan", f.scan, R.laser_scan), ("odom", f.odom, R.odometry),
+                                  ("pose", f.pose, R.pose_with_covariance), ("goal", f.goal, R.pose_stamped)):
+                if m is not None:
+                    self._keep(role, conv(m))
+        return f
+
+    def send(self, twist, heartbeat, result):
+        self._keep("cmd_vel", self.R.twist(twist))
+        self._keep("heartbeat", self.R.uint64(heartbeat))
+        if result is not None:
+            for role, msg in self.R.step_messages(result, self.map_frame):
+                self._keep(role, msg)
+        self.inner.send(twist, heartbeat, result)
+
+    def finished(self):
+        return self.inner.finished()
+
+    def close(self):
+        self.inner.close()
+
+
+def _differences(got, want, typename: str, where: str = "") -> list[str]:
+    """Field-by-field differences of a decoded message ``got`` from the ``rosbags`` message ``want``."""
+    from jppd_core.deploy import ros2types as R
+
+    out = []
+    for name, (node, spec) in R.typestore().fielddefs[typename][1]:
+        a, b, at = getattr(got, name), getattr(want, name), f"{where}.{name}"
+        node = int(node)
+        if node == 2:
+            out += _differences(a, b, spec, at)
+        elif node in (3, 4) and int(spec[0][0]) == 2:
+            if len(a) != len(b):
+                out.append(f"{at}: {len(a)} elements, sent {len(b)}")
+            else:
+                for i, (x, y) in enumerate(zip(a, b)):
+                    out += _differences(x, y, spec[0][1], f"{at}[{i}]")
+        elif node in (3, 4):  # uint8[] may decode as bytes
+            a, b = (np.frombuffer(x, np.uint8) if isinstance(x, bytes) else np.asarray(x) for x in (a, b))
+            if not np.array_equal(a, b):
+                out.append(f"{at}: {a[:4]}..., sent {b[:4]}...")
+        elif a != b:
+            out.append(f"{at}: {a!r}, sent {b!r}")
+    return out
+
+
+@pytest.mark.needs("filterpy", "osqp", "mcap", "mcap_ros2", "rosbags")
+def test_every_ros2_channel_reads_back_as_sent(tmp_path):
+    """Every ROS 2 channel of a log decodes (mcap-ros2-support on the log; rosbags' AnyReader on its
+    ROS 2-only copy) into messages equal field by field to those sent; /jppd/cycle is JSON."""
+    from mcap.reader import make_reader
+    from mcap_ros2.reader import read_ros2_messages
+    from rosbags.highlevel import AnyReader
+
+    from jppd_core.deploy.cli import build
+    from jppd_core.deploy.config import TOPICS
+    from jppd_core.deploy.mcap_log import McapLog, ros2_only
+    from jppd_core.deploy.robot_sim import RobotSim
+    from jppd_core.deploy.runtime import Runtime, SimTransport
+
+    dc = load_deploy(str(SHORT), log=str(tmp_path / "run.mcap"))
+    ep = dc.scenario.episode
+    _, cycle, builder = build(dc)
+    rec = _Recording(SimTransport(RobotSim(dc.scenario, dc.seed, dc.frames)), dc.frames.map)
+    rt = Runtime(cycle, builder, rec, ep.control_period, ep.history_steps, dc.seed, log=McapLog(dc.log, dc))
+    rep = rt.run(max_cycles=12, install_sigint=False)
+    assert rep.steps == 12 and set(rec.sent) == set(TOPICS)  # every role, plans included
+    typ = {dc.topics[role]: (role, t) for role, (_, t) in TOPICS.items()}
+
+    decoded: dict[str, list] = {}
+    for m in read_ros2_messages(dc.log, topics=list(typ)):  # the JSON channels have no ROS 2 decoder
+        decoded.setdefault(m.channel.topic, []).append(m.ros_msg)
+    copy = tmp_path / "run_ros2.mcap"
+    n_copied = ros2_only(dc.log, str(copy))
+    by_rosbags: dict[str, list] = {}
+    with AnyReader([copy]) as reader:
+        for conn, _, raw in reader.messages():
+            by_rosbags.setdefault(conn.topic, []).append(reader.deserialize(raw, conn.msgtype))
+    assert set(decoded) == set(by_rosbags) == set(typ)
+    assert n_copied == sum(len(v) for v in decoded.values())
+    for topic, (role, typename) in typ.items():
+        want = rec.sent[role]
+        for name, got in (("mcap-ros2-support", decoded[topic]), ("rosbags", by_rosbags[topic])):
+            assert len(got) == len(want), (name, topic, len(got), len(want))
+            for i, (g, w) in enumerate(zip(got, want)):
+                assert not _differences(g, w, typename), (name, topic, i, _differences(g, w, typename)[:3])
+    with open(dc.log, "rb") as f:  # the JSON channels: JSON text, not CDR
+        reader = make_reader(f)
+        cycles = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/jppd/cycle"])]
+        enc = {ch.topic: ch.message_encoding for ch in reader.get_summary().channels.values()}
+    assert enc["/jppd/cycle"] == "json" and all(enc[t] == "cdr" for t in typ)
+    assert [c["heartbeat"] for c in cycles] == [h.data for h in rec.sent["heartbeat"]]
+
+
+def test_drop_sensors_bad_input_one_line_each(capsys):
+    rc = cli.main(["sim-serve", str(SHORT), "--drop-sensors", "5:0"])  # ci_short.yaml is lockstep
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 2, err
+    assert "found '5:0'" in err[0] and "START[:CYCLES]" in err[0]
+    assert "--mode realtime" in err[1]
+
+
+@pytest.mark.needs("filterpy", "osqp", "mcap", "rosbags")
+def test_sim_transport_opens_no_network_socket(tmp_path):
+    """SAFETY.md rule 9: a deployment with transport sim (log included) opens no network socket at
+    all: this process's inet sockets, listed with psutil every 20 ms while the cycles run, are the
+    ones it had before. Skipped where the platform does not list a process's sockets."""
+    import socket
+
+    from jppd_core.deploy.cli import run_deploy
+
+    psutil = pytest.importorskip("psutil")
+    me = psutil.Process()
+
+    def sockets() -> set:
+        return {(c.fd, c.type, c.laddr, c.status) for c in me.net_connections(kind="inet")}
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_STREAM)  # can psutil see this process's sockets here?
+    try:
+        probe.bind(("127.0.0.1", 0))
+        probe.listen(1)
+        try:
+            listed = any(c.laddr == probe.getsockname() and c.status == psutil.CONN_LISTEN
+                         for c in me.net_connections(kind="inet"))
+        except (psutil.AccessDenied, NotImplementedError, OSError) as exc:
+            pytest.skip(f"cannot list sockets here ({exc})")
+        if not listed:
+            pytest.skip("psutil does not list this process's listening sockets here")
+    finally:
+        probe.close()
+    before = sockets()
+    seen: set = set()
+    samples = 0
+    done = threading.Event()
+
+    def sample() -> None:
+        nonlocal samples
+        while not done.is_set():
+            seen.update(sockets() - before)
+            samples += 1
+            time.sleep(0.02)
+
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    try:
+        s = run_deploy(load_deploy(str(SHORT), mode="realtime", max_cycles=10, log=str(tmp_path / "run.mcap")))
+    finally:
+        done.set()
+        sampler.join(timeout=5)
+    assert s["steps"] == 10 and samples >= 10, (s["steps"], samples)  # 18 realtime cycles: sampled throughout
+    assert not seen, seen

@@ -24,6 +24,7 @@ pytest.importorskip("mcap_ros2", reason="needs the [mcap] extra (mcap-ros2-suppo
 
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = ROOT / "scenarios" / "deploy" / "ci_short.yaml"
+SHORT_JPPD = ROOT / "scenarios" / "deploy" / "ci_short_jppd.yaml"  # the same episode, the JPPD planner, realtime
 JPPD = [sys.executable, "-m", "jppd_core.cli"]
 NETNS = ["unshare", "--user", "--map-root-user", "--net", "--", sys.executable, "-m", "jppd_core.net_isolation"]
 
@@ -39,11 +40,12 @@ pytestmark = [pytest.mark.needs("filterpy", "osqp"),
               pytest.mark.skipif(not _netns_ok(), reason="no private network namespace (unshare) on this machine")]
 
 
-def _pair(tmp: Path, mode: str, extra_deploy: str = "", timeout: float = 120.0) -> subprocess.Popen:
+def _pair(tmp: Path, mode: str, extra_deploy: str = "", config: Path = SHORT,
+          extra_serve: str = "") -> subprocess.Popen:
     q = lambda p: "'" + str(p) + "'"  # noqa: E731
-    cmd = (f"{' '.join(JPPD)} sim-serve {q(SHORT)} --mode {mode} --json {q(tmp / 'serve.json')} "
+    cmd = (f"{' '.join(JPPD)} sim-serve {q(config)} --mode {mode} --json {q(tmp / 'serve.json')} {extra_serve} "
            f"> {q(tmp / 'serve.log')} 2>&1 & echo $! > {q(tmp / 'serve.pid')}; "
-           f"{' '.join(JPPD)} deploy {q(SHORT)} --transport ros2 --mode {mode} --log {q(tmp / 'deploy.mcap')} "
+           f"{' '.join(JPPD)} deploy {q(config)} --transport ros2 --mode {mode} --log {q(tmp / 'deploy.mcap')} "
            f"--json {q(tmp / 'deploy.json')} {extra_deploy} > {q(tmp / 'deploy.log')} 2>&1; echo $? > {q(tmp / 'deploy.rc')}; "
            f"wait")
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
@@ -121,3 +123,83 @@ def test_killed_sensor_side_brakes_and_log_closes(tmp_path):
     assert all(c["twist"] == [0.0, 0.0, 0.0] for c in after[after.index(stop):])
     dep = json.loads((tmp_path / "deploy.json").read_text())
     assert dep["outcome"] == "input_timeout"
+
+
+def _closed_log(path: Path) -> list[tuple[str, str | None, dict]]:
+    """The log's messages, after checking it was closed cleanly (footer, summary, no cut)."""
+    from mcap.reader import make_reader
+
+    from jppd_core.deploy.mcap_log import read_log
+
+    with open(path, "rb") as f:
+        assert make_reader(f).get_summary() is not None  # footer and summary written
+    _, msgs, offset, _ = read_log(str(path))
+    assert offset is None
+    return msgs
+
+
+def test_dropped_sensors_brake_then_resume(tmp_path):
+    """Real time: sim-serve stops publishing sensors (``--drop-sensors``) for 1 s while the robot
+    moves, the process alive; the deployed side sends a stop within one control period plus the
+    watchdog timeout (counted in cycles; the wall time printed), holds it while nothing arrives and
+    drives again once the sensors are back."""
+    from jppd_core.deploy.config import load_deploy
+
+    ep = load_deploy(str(SHORT)).scenario.episode
+    start, count = ep.history_steps + 22, 10
+    proc = _pair(tmp_path, "realtime", extra_serve=f"--drop-sensors {start}:{count}")
+    assert proc.wait(timeout=180) == 0
+    assert (tmp_path / "deploy.rc").read_text().strip() == "0", (tmp_path / "deploy.log").read_text()
+    srv = json.loads((tmp_path / "serve.json").read_text())
+    dep = json.loads((tmp_path / "deploy.json").read_text())
+    fault = srv["fault"]
+    assert fault["start_cycle"] == start and fault["wall"] is not None and fault["end_wall"] is not None
+    cycles = [m for t, _, m in _closed_log(tmp_path / "deploy.mcap") if t == "/jppd/cycle"]
+    before = [c for c in cycles if c["wall"] <= fault["wall"]]
+    after = [c for c in cycles if c["wall"] > fault["wall"]]
+    assert before and abs(before[-1]["twist"][0]) > 0.1, before[-1:]  # moving when the sensors went quiet
+    stop = next(c for c in after if c["twist"] == [0.0, 0.0, 0.0])
+    bound = ep.control_period + ep.stale_timeout
+    during = [c for c in after if c["wall"] < fault["end_wall"]]
+    print(f"\nsensors dropped at robot cycle {start} for {count}: first stop sent "
+          f"{(stop['wall'] - fault['wall']) * 1e3:.0f} ms later ({stop['source']}); bound {bound * 1e3:.0f} ms; "
+          f"{len(during)} cycles without input; outcome {srv['outcome']}; load {os.getloadavg()[0]:.1f}")
+    assert after.index(stop) <= round(bound / ep.control_period) + 1
+    assert all(c["twist"] == [0.0, 0.0, 0.0] for c in during[during.index(stop):])
+    assert any(c["source"] == "cycle" and c["twist"] != [0.0, 0.0, 0.0]
+               for c in cycles if c["wall"] > fault["end_wall"])  # drives again
+    assert srv["outcome"] != "collision" and dep["outcome"] == srv["outcome"]
+
+
+@pytest.mark.slow
+@pytest.mark.needs("torch")
+def test_two_process_realtime_jppd_overruns_reported(tmp_path):
+    """The product's planner in real time over DDS: the run completes, the log closes cleanly and
+    every overrun the report counts is in the log (late steps, fallbacks). The overruns and the
+    cycle-time distribution are printed, not asserted (they are this machine's, see docs/deploy.md)."""
+    from collections import Counter
+
+    proc = _pair(tmp_path, "realtime", config=SHORT_JPPD)
+    assert proc.wait(timeout=600) == 0
+    assert (tmp_path / "deploy.rc").read_text().strip() == "0", (tmp_path / "deploy.log").read_text()
+    dep = json.loads((tmp_path / "deploy.json").read_text())
+    srv = json.loads((tmp_path / "serve.json").read_text())
+    assert srv["outcome"] in ("success", "timeout") and dep["outcome"] == srv["outcome"], (dep["outcome"], srv)
+    msgs = _closed_log(tmp_path / "deploy.mcap")
+    cycles = [m for t, _, m in msgs if t == "/jppd/cycle"]
+    late = [m for t, _, m in msgs if t == "/jppd/late_step"]
+    assert [c["heartbeat"] for c in cycles] == list(range(1, len(cycles) + 1)) and len(cycles) == dep["cycles"]
+    sources = Counter(c["source"] for c in cycles)
+    assert dict(Counter(m["stage"] for m in late)) == dep["overruns_by_stage"]  # realtime: late steps are never sent
+    assert all(c["overrun_stage"] is None for c in cycles)
+    for kind in ("deadline_hold", "deadline_brake"):
+        assert dep["counts"].get(kind, 0) == sources[kind]
+    assert dep["counts"].get("deadline_overrun", 0) == sources["deadline_hold"] + sources["deadline_brake"]
+    assert dep["steps"] == sum(c["started"] for c in cycles) == sources["cycle"] + len(late)
+    times = np.array([c["cycle_s"] for c in cycles if c["source"] == "cycle"] + [m["cycle_s"] for m in late]) * 1e3
+    q = [round(float(x)) for x in np.percentile(times, [10, 50, 90])] if times.size else []
+    print(f"\nrealtime JPPD over DDS ({dep['planner_latency'] or dep['late_planner_latency']}): "
+          f"outcome {dep['outcome']}, {dep['cycles']} cycles, {dep['steps']} steps, "
+          f"{len(late)} overran ({dep['overruns_by_stage']}), commands by source {dict(sources)}; "
+          f"step time p10/p50/p90 {q} ms, max {times.max() if times.size else float('nan'):.0f} ms "
+          f"(period 100 ms); transport {dep['transport_latency']}; load {os.getloadavg()}")

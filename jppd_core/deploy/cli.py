@@ -33,6 +33,9 @@ def add_parsers(sub: Any) -> None:
     srv.add_argument("--mode", choices=("realtime", "lockstep"), help="lockstep: wait for each command")
     srv.add_argument("--seed", type=int)
     srv.add_argument("--json", help="write the episode's outcome and transport latencies to this file")
+    srv.add_argument("--drop-sensors", metavar="START[:CYCLES]",
+                     help="sensor-side fault (realtime): publish no scan, odometry, pose or goal from cycle START "
+                          "(0: the first) for CYCLES cycles (default: to the end); the world keeps stepping")
     srv.add_argument("--set", action="append", metavar="KEY=VALUE")
     srv.set_defaults(func=cmd_sim_serve)
     rep = sub.add_parser("replay", help="feed a deployment log's inputs through its stack; report differing commands")
@@ -116,6 +119,8 @@ def run_deploy(dc: Any, out: Any = None, input_timeout_s: float = 30.0) -> dict[
         "cycle_events": _event_counts(steps),
         "step_latency": latency_summary([k.cycle_s for k in steps]),
         "planner_latency": latency_summary([k.step.latencies.planner for k in steps]),
+        "late_step_latency": latency_summary([c for c, _ in report.late]),  # finished past the deadline, not sent
+        "late_planner_latency": latency_summary([p for _, p in report.late]),
         "commands": [[k.heartbeat, k.stamp, k.twist.vx, k.twist.vy, k.twist.wz, k.source] for k in report.ticks],
     }
     if sim is not None:
@@ -152,12 +157,31 @@ def cmd_deploy(args: argparse.Namespace) -> int:
     return 0 if summary["outcome"] != "collision" else 1
 
 
+def parse_drop(text: str | None, lockstep: bool) -> tuple[int, int | None] | None:
+    """``--drop-sensors START[:CYCLES]`` as (start, cycles or None); one line per problem."""
+    if text is None:
+        return None
+    problems = []
+    start, _, count = text.partition(":")
+    ok = start.isdigit() and (count == "" or (count.isdigit() and int(count) > 0))
+    if not ok:
+        problems.append(f"--drop-sensors: found {text!r}; expected START[:CYCLES], START >= 0 and CYCLES >= 1 "
+                        f"(control cycles of the robot side)")
+    if lockstep:
+        problems.append("--drop-sensors: found mode lockstep; expected --mode realtime (in lockstep both sides "
+                        "would wait for each other forever)")
+    if problems:
+        raise errors.UserError(problems)
+    return int(start), (int(count) if count else None)
+
+
 def cmd_sim_serve(args: argparse.Namespace) -> int:
     from jppd_core.deploy.dds import serve
 
     dc = _config(args)
-    summary = serve(dc)
-    print(f"sim-serve: {summary['outcome']} after {summary['cycles']} cycles; command latency {summary['latency']}")
+    summary = serve(dc, drop_sensors=parse_drop(args.drop_sensors, dc.lockstep))
+    print(f"sim-serve: {summary['outcome']} after {summary['cycles']} cycles; command latency {summary['latency']}"
+          f"{'; fault ' + str(summary['fault']) if 'fault' in summary else ''}")
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1))

@@ -295,12 +295,8 @@ class DeployNode:
         n.publish(tp["cmd_vel"], R.twist(twist))
         n.publish(tp["heartbeat"], R.uint64(heartbeat))
         if result is not None:
-            frame, mp, t = result.observation.frame, self.dc.frames.map, result.stamp
-            if result.plan is not None and len(result.plan.trajectory):
-                n.publish(tp["plan"], R.path(t, mp, frame.points_to_world(result.plan.trajectory)))
-            fut = result.futures
-            traj = frame.points_to_world(fut.trajectories) if fut is not None and fut.trajectories.size else None
-            n.publish(tp["futures"], R.marker_array(t, mp, traj, fut.weights if fut is not None else None))
+            for role, msg in R.step_messages(result, self.dc.frames.map):
+                n.publish(tp[role], msg)
 
     def finished(self) -> str | None:
         return self._status
@@ -313,11 +309,15 @@ class DeployNode:
 
 
 # ---------------------------------------------------------------- the robot side: jppd sim-serve
-def serve(dc: Any, match_timeout_s: float = 60.0, command_timeout_s: float = 30.0) -> dict[str, Any]:
+def serve(dc: Any, match_timeout_s: float = 60.0, command_timeout_s: float = 30.0,
+          drop_sensors: tuple[int, int | None] | None = None) -> dict[str, Any]:
     """Play the scenario's world as the robot: publish sensors each cycle, step with /cmd_vel.
 
     Lockstep: after publishing cycle k, wait for heartbeat k + 1 and its Twist, then step.
     Realtime: step every control period with the newest Twist (none yet: stop).
+    ``drop_sensors`` (start cycle, cycles or None for the rest): a sensor-side fault, realtime
+    only: from that cycle on no scan, odometry, localization or goal is published while the world
+    keeps stepping with the newest command (the sensor side dying without the process ending).
     """
     from jppd_core.deploy.robot_sim import RobotSim
     from jppd_core.deploy.runtime import latency_summary
@@ -342,15 +342,25 @@ def serve(dc: Any, match_timeout_s: float = 60.0, command_timeout_s: float = 30.
     cycles = 0
     due = time.monotonic()
     outcome = None
+    fault: dict[str, Any] | None = None
+    if drop_sensors is not None:
+        fault = {"kind": "drop_sensors", "start_cycle": drop_sensors[0], "cycles": drop_sensors[1],
+                 "wall": None, "end_wall": None}
     try:
         while outcome is None:
             frame = sim.sense()
             sent = time.monotonic()
-            n.publish(tp["odom"], R.odometry(frame.odom))
-            n.publish(tp["pose"], R.pose_with_covariance(frame.pose))
-            n.publish(tp["goal"], R.pose_stamped(frame.goal))
-            if frame.scan is not None:
-                n.publish(tp["scan"], R.laser_scan(frame.scan))
+            if fault is not None and _dropped(cycles, drop_sensors):
+                if fault["wall"] is None:  # the first frame withheld: when it would have gone out
+                    fault["wall"] = time.time()
+            else:
+                if fault is not None and fault["wall"] is not None and fault["end_wall"] is None:
+                    fault["end_wall"] = time.time()
+                n.publish(tp["odom"], R.odometry(frame.odom))
+                n.publish(tp["pose"], R.pose_with_covariance(frame.pose))
+                n.publish(tp["goal"], R.pose_stamped(frame.goal))
+                if frame.scan is not None:
+                    n.publish(tp["scan"], R.laser_scan(frame.scan))
             if dc.lockstep:
                 want = heartbeat + 1
                 got = 0
@@ -386,5 +396,12 @@ def serve(dc: Any, match_timeout_s: float = 60.0, command_timeout_s: float = 30.
                   "round_trip": latency_summary(round_trip),
                   "min_clearance_m": None if not np.isfinite(sim.min_clearance) else sim.min_clearance,
                   "final_position": sim.world.robot_position.tolist(), "goal": sim.goal.tolist()}
+        if fault is not None:
+            report["fault"] = fault
         n.close()
     return report
+
+
+def _dropped(cycle: int, drop: tuple[int, int | None]) -> bool:
+    start, count = drop
+    return cycle >= start and (count is None or cycle < start + count)

@@ -12,6 +12,10 @@ Channels (``ros2msg`` schemas from ``ros2types``, CDR payloads; ``json`` for JPP
                                         own command (planning frame)
     /jppd/late_step (json)              a step that finished past its deadline (never sent)
 
+The two JSON channels are JSON text (schema encoding ``jsonschema``), not ROS 2 CDR: read them with
+``mcap``'s reader (``json.loads(message.data)``) or ``read_log``; ``ros2_only`` copies the ROS 2
+channels alone for ``rosbags``' ``AnyReader``, which does not open a file with JSON channels.
+
 Topic names are the config's. The file starts with a ``jppd_deploy`` metadata record (the deploy
 file, the scenario text, the overrides, the seed) so ``jppd replay`` rebuilds the stack. The
 writer writes no chunks (records go straight to the file) and flushes after each cycle: a
@@ -108,12 +112,8 @@ class McapLog:
         r = tick.step
         if r is not None:
             frame = r.observation.frame
-            if r.plan is not None and len(r.plan.trajectory):
-                self._ros("plan", R.path(tick.stamp, mp, frame.points_to_world(r.plan.trajectory)), log_ns, pub_ns)
-            fut = r.futures
-            traj = frame.points_to_world(fut.trajectories) if fut is not None and fut.trajectories.size else None
-            self._ros("futures", R.marker_array(tick.stamp, mp, traj, fut.weights if fut is not None else None),
-                      log_ns, pub_ns)
+            for role, msg in R.step_messages(r, mp):
+                self._ros(role, msg, log_ns, pub_ns)
             tr = r.tracks
             record.update({
                 "command": [r.command.vx, r.command.vy, r.command.yaw_rate],
@@ -240,6 +240,34 @@ def read_log(path: str) -> tuple[dict[str, str], list[tuple[str, str | None, Any
             offset = f.tell()
             why = f"{type(exc).__name__}: {exc}"
     return meta, out, offset, why
+
+
+def ros2_only(src: str, dst: str) -> int:
+    """Copy the ROS 2 (CDR) channels of log ``src`` to ``dst``, without the JSON ones; returns the
+    messages copied. ``rosbags``' ``AnyReader`` stops at the JSON channels' ``jsonschema`` schema
+    encoding; it opens the copy (records, times and payloads unchanged)."""
+    from mcap.reader import make_reader
+    from mcap.writer import CompressionType, Writer
+
+    Path(dst).parent.mkdir(parents=True, exist_ok=True)
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    n = 0
+    with open(src, "rb") as f, open(dst, "wb") as g:
+        w = Writer(g, compression=CompressionType.NONE)
+        w.start(profile="ros2", library="jppd ros2_only")
+        for schema, ch, m in make_reader(f).iter_messages(log_time_order=False):
+            if ch.message_encoding != "cdr":
+                continue
+            if schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding, schema.data)
+            if ch.id not in channels:
+                channels[ch.id] = w.register_channel(ch.topic, ch.message_encoding, schemas[schema.id], ch.metadata)
+            w.add_message(channels[ch.id], log_time=m.log_time, data=m.data, publish_time=m.publish_time,
+                          sequence=m.sequence)
+            n += 1
+        w.finish()
+    return n
 
 
 def to_array(x: Any) -> np.ndarray:

@@ -87,13 +87,18 @@ def _yaw(pose: Any) -> float:
     return quaternion_to_yaw(q.x, q.y, q.z, q.w)
 
 
+def _f32(x: float) -> float:
+    """``x`` at float32 precision: a float32 field holds exactly what the wire (CDR) carries."""
+    return float(np.float32(x))
+
+
 def laser_scan(m: ScanMsg) -> Any:
     T = typestore().types
     n = len(m.ranges)
     return T["sensor_msgs/msg/LaserScan"](
-        header=header(m.stamp, m.frame_id), angle_min=m.angle_min,
-        angle_max=m.angle_min + m.angle_increment * max(n - 1, 0), angle_increment=m.angle_increment,
-        time_increment=0.0, scan_time=0.0, range_min=m.range_min, range_max=m.range_max,
+        header=header(m.stamp, m.frame_id), angle_min=_f32(m.angle_min),
+        angle_max=_f32(m.angle_min + m.angle_increment * max(n - 1, 0)), angle_increment=_f32(m.angle_increment),
+        time_increment=0.0, scan_time=0.0, range_min=_f32(m.range_min), range_max=_f32(m.range_max),
         ranges=np.asarray(m.ranges, np.float32), intensities=np.zeros(0, np.float32))
 
 
@@ -187,10 +192,25 @@ def marker_array(t: float, frame_id: str, futures: np.ndarray | None, weights: n
                 mk.ns, mk.id, mk.type, mk.action = "jppd_futures", m * n_count + n, 4, 0  # LINE_STRIP, ADD
                 mk.pose = _pose(0.0, 0.0, 0.0)
                 mk.scale = T["geometry_msgs/msg/Vector3"](x=0.04, y=0.0, z=0.0)
-                mk.color = T["std_msgs/msg/ColorRGBA"](r=0.9, g=0.3, b=0.1, a=float(min(1.0, 0.2 + w[m] * m_count * 0.5)))
+                a = min(1.0, 0.2 + w[m] * m_count * 0.5)
+                mk.color = T["std_msgs/msg/ColorRGBA"](r=_f32(0.9), g=_f32(0.3), b=_f32(0.1), a=_f32(a))
                 mk.points = [T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=0.0) for p in futures[m, n]]
                 markers.append(mk)
     return T["visualization_msgs/msg/MarkerArray"](markers=markers)
+
+
+def step_messages(result: Any, frame_id: str) -> list[tuple[str, Any]]:
+    """[(role, message)] a step publishes besides its command: the plan as a Path (when there is
+    one) and the predicted futures as a MarkerArray, both in the map frame ``frame_id``. The one
+    source of what the wire (``dds.DeployNode``) and the log (``mcap_log.McapLog``) carry."""
+    frame, t = result.observation.frame, result.stamp
+    out = []
+    if result.plan is not None and len(result.plan.trajectory):
+        out.append(("plan", path(t, frame_id, frame.points_to_world(result.plan.trajectory))))
+    fut = result.futures
+    traj = frame.points_to_world(fut.trajectories) if fut is not None and fut.trajectories.size else None
+    out.append(("futures", marker_array(t, frame_id, traj, fut.weights if fut is not None else None)))
+    return out
 
 
 def msgdef(typename: str) -> str:

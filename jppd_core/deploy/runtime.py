@@ -87,6 +87,7 @@ class Report:
     overruns: dict[str, int] = field(default_factory=dict)  # stage -> count
     outcome: str | None = None
     steps: int = 0
+    late: list[tuple[float, float]] = field(default_factory=list)  # (cycle_s, planner_s) of steps never sent
 
     def count(self, kind: str) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + 1
@@ -268,9 +269,10 @@ class Runtime:
                 if not tr.lockstep:  # keep the rate: the next scan is awaited from here on anyway
                     pass
         finally:
-            if pending is not None:
+            if pending is not None:  # a step still late at the end: counted and logged like the others
                 try:
                     pending[0].result(timeout=5.0)
+                    self._late(pending)
                 except Exception:
                     pass
             self._executor.shutdown(wait=True, cancel_futures=True)
@@ -297,6 +299,7 @@ class Runtime:
         stage = overrun_stage(result, self.period)
         self.report.overruns[stage] = self.report.overruns.get(stage, 0) + 1
         self.report.steps += 1
+        self.report.late.append((cycle_s, float(result.latencies.planner or 0.0)))
         if self.log is not None:
             self.log.late_step(pending[2], result, stage, cycle_s)
 
