@@ -6,6 +6,11 @@ Reads the per-episode records that ``jppd data expert-eval --records FILE`` appe
 gzipped JSONL) and prints one markdown row per family and planner: success, collisions, robot at
 fault, timeouts, near misses and hard brakes per 100 episodes, mean time to goal, wall time per
 simulated second and the teacher's cost per deliberation.
+
+    python benchmarks/teacher_table.py NEW.jsonl.gz --paired OLD.jsonl.gz
+
+``--paired`` adds, per family, the success of the episodes both files played on the same seeds
+(one planner each): NEW's gains and losses against OLD and the exact McNemar p.
 """
 
 from __future__ import annotations
@@ -40,14 +45,37 @@ def table(records: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def paired(new: list[dict], old: list[dict]) -> str:
+    """Per family: success on the seeds both record sets hold (one planner in each)."""
+    from jppd_core.stats import mcnemar_exact, paired_table
+
+    lines = ["| family | pairs | success new / old | new only | old only | McNemar p |", "|---|---|---|---|---|---|"]
+    for family in dict.fromkeys(r["family"] for r in new):
+        a = {r["seed"]: r["outcome"] == "success" for r in new if r["family"] == family}
+        b = {r["seed"]: r["outcome"] == "success" for r in old if r["family"] == family}
+        seeds = sorted(a.keys() & b.keys())
+        if not seeds:
+            continue
+        both, gain, loss, _ = paired_table([a[s] for s in seeds], [b[s] for s in seeds])
+        lines.append(f"| {family} | {len(seeds)} | {both + gain} / {both + loss} | {gain} | {loss} | "
+                     f"{mcnemar_exact(gain, loss):.3f} |")
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("records", type=Path, help="expert-eval records (JSONL or JSONL.gz)")
+    parser.add_argument("--paired", type=Path, help="records of another planner on the same seeds")
     args = parser.parse_args(argv)
-    if not args.records.is_file():
-        print(f"{args.records}: no such file", file=sys.stderr)
+    missing = [f"{p}: no such file" for p in (args.records, args.paired) if p is not None and not p.is_file()]
+    if missing:
+        print("\n".join(missing), file=sys.stderr)
         return 2
-    print(table(read_records(args.records)))
+    records = read_records(args.records)
+    print(table(records))
+    if args.paired is not None:
+        print()
+        print(paired(records, read_records(args.paired)))
     return 0
 
 
