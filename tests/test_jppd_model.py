@@ -405,7 +405,7 @@ def test_approach_slots_go_to_who_comes_closest_and_change_nothing_below_n_max()
         assert _slots(rule, pos, vel, 3).slot_ids.tolist() == [0, 2, 1]
 
 
-def test_the_planner_takes_the_slot_rule_of_its_params_or_of_its_checkpoint():
+def test_the_planner_takes_its_slot_rule_and_selector_weights_from_its_params():
     from jppd_core.interfaces import ComponentContext
     from jppd_core.types import RobotLimits
     from jppd_joint.planner import JointPlanner
@@ -413,8 +413,9 @@ def test_the_planner_takes_the_slot_rule_of_its_params_or_of_its_checkpoint():
     ctx = ComponentContext(control_period=0.1, horizon_steps=16, history_steps=8,
                            robot=RobotLimits("holonomic", 0.2, 1.0, 1.5, 2.0), rng=np.random.default_rng(0))
     assert JointPlanner(ctx).cfg.slot_rule == "clearance"  # the shipped checkpoint was trained so
-    crowded = JointPlanner(ctx, {"slot_rule": "approach"})
+    crowded = JointPlanner(ctx, {"slot_rule": "approach", "w_goal": 3.0, "w_risk": 0.3})
     assert crowded.cfg.slot_rule == "approach" and crowded.cfg.feature_spec().slot_rule == "approach"
+    assert (crowded.selection.w_goal, crowded.selection.w_risk) == (3.0, 0.3)  # the selector's weights too
 
 
 @pytest.mark.parametrize("layout", ["agent", "agent_time"])

@@ -180,7 +180,7 @@ class JointPlanner(Planner):
         p = self.params
         self.guidance_kind = kind
         self.selection = SelectionWeights(risk_over=p.risk_over, risk_groups=p.risk_groups,
-                                          w_consistency=p.w_consistency,
+                                          w_consistency=p.w_consistency, w_goal=p.w_goal, w_risk=p.w_risk,
                                           segment_steps=p.segment_steps,
                                           risk="repulsion" if kind == "fixed_repulsion" else "softplus")
 

@@ -35,6 +35,8 @@ class JointPlannerParams(SamplingParams):
     risk_over: Literal["own", "all", "all_exact", "all_quantiles"] = "all"  # all = all_exact, O(M^2)
     risk_groups: int = Field(4, ge=1, le=128)  # all_quantiles: groups per participant and step (2 points each)
     w_consistency: float = Field(1.0, ge=0)  # tuned on episode seeds 1000-1005 (docs/results/jppd.md)
+    w_goal: float = Field(1.0, ge=0)  # the selector's weight on the goal distance [1/m] (selection.py)
+    w_risk: float = Field(1.0, ge=0)  # and on the clearance risk R
     keep_previous: bool = False  # the shifted previous plan is a candidate beside the samples
     warm_start: bool = False
     warm_rho: float = Field(0.5, ge=0, lt=1)
