@@ -140,6 +140,26 @@ def _refusal(exc: Exception) -> str:
     return text if facts else f"{type(exc).__name__}: {text}"
 
 
+def check_state_dict(path: Path, expected: dict[str, torch.Tensor], state: Any) -> None:
+    """UserError (one line per problem, each naming ``path``; five, then a count) unless ``state``
+    holds exactly ``expected``'s tensors, with their shapes and finite floating-point values."""
+    if not isinstance(state, dict):
+        raise UserError([f"{path}: state_dict: expected a mapping of tensors"])
+    problems = []
+    for name, ref in expected.items():
+        got = state.get(name)
+        if not isinstance(got, torch.Tensor):
+            problems.append(f"{path}: state_dict.{name}: missing")
+        elif got.shape != ref.shape:
+            problems.append(f"{path}: state_dict.{name}: shape {tuple(got.shape)}; expected {tuple(ref.shape)}")
+        elif got.is_floating_point() and not bool(torch.isfinite(got).all()):
+            problems.append(f"{path}: state_dict.{name}: non-finite values")
+    problems += [f"{path}: state_dict.{name}: unexpected" for name in state if name not in expected]
+    if problems:
+        more = len(problems) - 5
+        raise UserError(problems[:5] + ([f"and {more} more"] if more > 0 else []))
+
+
 def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
                     trust: bool = False) -> tuple[JointModel, dict[str, Any]]:
     """Verify (``verify_checkpoint``) and load a checkpoint; raises ``UserError`` naming the file and the problem."""
@@ -157,23 +177,7 @@ def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
     except ValidationError as exc:
         raise UserError([f"{path}: config.{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()]) from None
     model = JointModel(cfg)
-    expected = model.state_dict()
-    state = payload.get("state_dict")
-    if not isinstance(state, dict):
-        raise UserError([f"{path}: state_dict: expected a mapping of tensors"])
-    problems = []
-    for name, ref in expected.items():
-        got = state.get(name)
-        if not isinstance(got, torch.Tensor):
-            problems.append(f"{path}: state_dict.{name}: missing")
-        elif got.shape != ref.shape:
-            problems.append(f"{path}: state_dict.{name}: shape {tuple(got.shape)}; expected {tuple(ref.shape)}")
-        elif got.is_floating_point() and not bool(torch.isfinite(got).all()):
-            problems.append(f"{path}: state_dict.{name}: non-finite values")
-    problems += [f"{path}: state_dict.{name}: unexpected" for name in state if name not in expected]
-    if problems:
-        more = len(problems) - 5
-        raise UserError(problems[:5] + ([f"and {more} more"] if more > 0 else []))
-    model.load_state_dict(state)
+    check_state_dict(path, model.state_dict(), payload.get("state_dict"))
+    model.load_state_dict(payload["state_dict"])
     model.eval()
     return model, dict(payload.get("meta") or {})

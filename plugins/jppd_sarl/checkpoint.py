@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from jppd_core.checkpoints import find_checkpoint
 from jppd_core.errors import UserError
-from jppd_joint.checkpoint import sha256_of, verify_checkpoint
+from jppd_joint.checkpoint import check_state_dict, sha256_of, verify_checkpoint
 from jppd_sarl.network import SarlValueNetwork
 from jppd_sarl.sarl_config import SarlConfig
 
@@ -74,23 +74,7 @@ def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
     except ValidationError as exc:
         raise UserError([f"{path}: config.{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in exc.errors()][:5]) from None
     net = SarlValueNetwork(config.network)
-    expected = net.state_dict()
-    state = payload.get("state_dict")
-    if not isinstance(state, dict):
-        raise UserError([f"{path}: state_dict: expected a mapping of tensors"])
-    problems = []
-    for name, ref in expected.items():
-        got = state.get(name)
-        if not isinstance(got, torch.Tensor):
-            problems.append(f"{path}: state_dict.{name}: missing")
-        elif got.shape != ref.shape:
-            problems.append(f"{path}: state_dict.{name}: shape {tuple(got.shape)}; expected {tuple(ref.shape)}")
-        elif not bool(torch.isfinite(got).all()):
-            problems.append(f"{path}: state_dict.{name}: non-finite values")
-    problems += [f"{path}: state_dict.{name}: unexpected" for name in state if name not in expected]
-    if problems:
-        more = len(problems) - 5
-        raise UserError(problems[:5] + ([f"and {more} more"] if more > 0 else []))
-    net.load_state_dict(state)
+    check_state_dict(path, net.state_dict(), payload.get("state_dict"))
+    net.load_state_dict(payload["state_dict"])
     net.eval()
     return net, config, dict(payload.get("meta") or {})
