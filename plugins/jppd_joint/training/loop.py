@@ -20,7 +20,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from jppd_joint.checkpoint import JointModel, save_checkpoint, sha256_of
+from jppd_core.errors import UserError
+from jppd_joint.checkpoint import JointModel, load_checkpoint, save_checkpoint, sha256_of
 from jppd_joint.safety_cost import CostWeights
 from jppd_joint.training.config import TrainConfig
 from jppd_joint.training.dataset import FIELDS, build_windows, sigma_data, stale_episodes, stall_windows
@@ -65,13 +66,10 @@ def load_windows(cfg: TrainConfig, quiet: bool = False) -> tuple[dict[str, np.nd
 def initial_model(cfg: TrainConfig) -> JointModel:
     """The network of ``cfg.init_from`` (verified, loaded); UserError when its model config is not
     ``cfg.model`` (sigma_data aside, which the checkpoint brings)."""
-    from jppd_core.errors import UserError
-    from jppd_joint.checkpoint import load_checkpoint
-
     model, _ = load_checkpoint(cfg.init_from)
     theirs = model.cfg.model_dump(exclude={"sigma_data"})
     ours = cfg.model.model_dump(exclude={"sigma_data"})
-    diff = [f"{cfg.init_from}: model.{k}: {theirs[k]!r} in the checkpoint; the config says {ours[k]!r}"
+    diff = [f"{cfg.init_from}: model.{k}: {theirs.get(k)!r} in the checkpoint; the config says {ours[k]!r}"
             for k in ours if theirs.get(k) != ours[k]]
     if diff:
         more = len(diff) - 5
