@@ -27,7 +27,7 @@ def first_command() -> list[str]:
     block = re.search(r"```bash\n(.*?)```", (ROOT / "README.md").read_text(), re.S).group(1)
     line = " ".join(block.replace("\\\n", " ").split())
     setup, sep, command = line.partition(" && .venv/bin/jppd ")
-    assert setup == "bash scripts/setup.sh" and sep, line
+    assert setup == "bash scripts/setup.sh first" and sep, line
     return shlex.split(command)
 
 
