@@ -80,6 +80,17 @@ def test_setup_script_and_ci_install_every_extra() -> None:
     assert "setup.sh test" in ci and "JPPD_TEST_ALL=1" in ci
 
 
+def test_the_first_profile_installs_declared_extras_for_the_first_commands_components() -> None:
+    import re
+
+    setup = (ROOT / "scripts" / "setup.sh").read_text()
+    first = re.search(r'"\$first" = 1 \]; then extras="([^"]+)"', setup).group(1).split(",")
+    declared = PYPROJECT["project"]["optional-dependencies"]
+    assert [e for e in first if e not in declared] == []
+    # the README's first command: jppd (torch), cbf_qp (osqp), kalman (filterpy), --mcap (mcap)
+    assert {"joint", "cbf", "kalman", "mcap"} <= set(first)
+
+
 # ------------------------------------------------------------------------ missing extras
 def test_missing_extra_names_the_plugins_extra() -> None:
     err = ModuleNotFoundError("No module named 'x'", name=f"{ABSENT}.sub")
