@@ -140,6 +140,22 @@ def _refusal(exc: Exception) -> str:
     return text if facts else f"{type(exc).__name__}: {text}"
 
 
+def read_payload(path: Path, fmt: str, expect_sha256: str | None = None, trust: bool = False,
+                 what: str = "") -> dict[str, Any]:
+    """The checkpoint file's payload, verified (``verify_checkpoint``) before torch unpickles it
+    weights-only, and of format ``fmt``; UserError in one line naming ``path`` (``what`` says
+    which command writes that format)."""
+    verify_checkpoint(path, expect_sha256, trust)
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # weights_only refuses anything but tensors and plain containers
+        raise UserError([f"{path}: refused, not a weights-only checkpoint ({_refusal(exc)}); expected tensors "
+                         f"and plain containers only"]) from None
+    if not isinstance(payload, dict) or payload.get("format") != fmt:
+        raise UserError([f"{path}: format: expected {fmt!r}{what}"])
+    return payload
+
+
 def check_state_dict(path: Path, expected: dict[str, torch.Tensor], state: Any) -> None:
     """UserError (one line per problem, each naming ``path``; five, then a count) unless ``state``
     holds exactly ``expected``'s tensors, with their shapes and finite floating-point values."""
@@ -164,14 +180,7 @@ def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
                     trust: bool = False) -> tuple[JointModel, dict[str, Any]]:
     """Verify (``verify_checkpoint``) and load a checkpoint; raises ``UserError`` naming the file and the problem."""
     path = Path(path)
-    verify_checkpoint(path, expect_sha256, trust)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # weights_only refuses anything but tensors and plain containers
-        raise UserError([f"{path}: refused, not a weights-only checkpoint ({_refusal(exc)}); expected tensors "
-                         f"and plain containers only"]) from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise UserError([f"{path}: format: expected {FORMAT!r}"])
+    payload = read_payload(path, FORMAT, expect_sha256, trust)
     try:
         cfg = ModelConfig.model_validate(payload.get("config"))
     except ValidationError as exc:

@@ -19,7 +19,7 @@ from pydantic import ValidationError
 
 from jppd_core.checkpoints import find_checkpoint
 from jppd_core.errors import UserError
-from jppd_joint.checkpoint import check_state_dict, sha256_of, verify_checkpoint
+from jppd_joint.checkpoint import check_state_dict, read_payload, sha256_of
 from jppd_sarl.network import SarlValueNetwork
 from jppd_sarl.sarl_config import SarlConfig
 
@@ -61,14 +61,7 @@ def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
         UserError: one line per problem, each naming the file (at most five, then a count).
     """
     path = Path(path)
-    verify_checkpoint(path, expect_sha256, trust)
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # weights_only refuses anything but tensors and plain containers
-        raise UserError([f"{path}: refused, not a weights-only checkpoint ({type(exc).__name__}); expected "
-                         f"tensors and plain containers only"]) from None
-    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
-        raise UserError([f"{path}: format: expected {FORMAT!r} (a `jppd sarl-train` checkpoint)"])
+    payload = read_payload(path, FORMAT, expect_sha256, trust, " (a `jppd sarl-train` checkpoint)")
     try:
         config = SarlConfig.model_validate(payload.get("config"))
     except ValidationError as exc:
