@@ -55,7 +55,8 @@ def test_first_command_writes_every_promised_file(tmp_path, monkeypatch, capsys)
     out = tmp_path / "first"
     assert cli.main([*with_out(first_command(), out), "--set", "episode.time_limit=1"]) == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["duration_s_mean"] <= 1.0 + 1e-9  # the short episode, not the README's
+    # simulated seconds, not wall time: the 1 s episode ran, not the README's 15 s one
+    assert summary["duration_s_mean"] <= 1.0 + 1e-9
     episode = json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
     stem = f"episode_{episode['episode_seed']:05d}"
     assert (out / f"{stem}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

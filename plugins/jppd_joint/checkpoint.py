@@ -56,10 +56,16 @@ def sha256_of(path: str | Path) -> str:
 
 def save_checkpoint(path: str | Path, model: JointModel, meta: dict[str, Any] | None = None) -> str:
     """Write atomically; also ``<path>.sha256``. Returns the sha256."""
+    return write_payload(path, FORMAT, model.cfg.model_dump(), model, meta)
+
+
+def write_payload(path: str | Path, fmt: str, config: dict[str, Any], net: torch.nn.Module,
+                  meta: dict[str, Any] | None = None) -> str:
+    """Write ``{format, config, meta, state_dict}`` atomically and ``<path>.sha256``; returns the sha256."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "config": model.cfg.model_dump(), "meta": dict(meta or {}),
-               "state_dict": {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}}
+    payload = {"format": fmt, "config": config, "meta": dict(meta or {}),
+               "state_dict": {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}}
     tmp = path.with_suffix(path.suffix + ".tmp")
     torch.save(payload, tmp)
     os.replace(tmp, path)

@@ -10,16 +10,14 @@ checks the config, every tensor's shape and finiteness.
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Any
 
-import torch
 from pydantic import ValidationError
 
 from jppd_core.checkpoints import find_checkpoint
 from jppd_core.errors import UserError
-from jppd_joint.checkpoint import check_state_dict, read_payload, sha256_of
+from jppd_joint.checkpoint import check_state_dict, read_payload, write_payload
 from jppd_sarl.network import SarlValueNetwork
 from jppd_sarl.sarl_config import SarlConfig
 
@@ -41,16 +39,7 @@ def resolve_checkpoint(name: str, key: str = "planner.params.checkpoint") -> Pat
 def save_checkpoint(path: str | Path, net: SarlValueNetwork, config: SarlConfig,
                     meta: dict[str, Any] | None = None) -> str:
     """Write ``path`` atomically and its ``<path>.sha256``; returns the sha256."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    payload = {"format": FORMAT, "config": config.model_dump(mode="json"), "meta": dict(meta or {}),
-               "state_dict": {k: v.detach().cpu().contiguous() for k, v in net.state_dict().items()}}
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    torch.save(payload, tmp)
-    os.replace(tmp, path)
-    digest = sha256_of(path)
-    path.with_suffix(path.suffix + ".sha256").write_text(f"{digest}  {path.name}\n")
-    return digest
+    return write_payload(path, FORMAT, config.model_dump(mode="json"), net, meta)
 
 
 def load_checkpoint(path: str | Path, expect_sha256: str | None = None,
